@@ -119,5 +119,7 @@ def check_shape(name: str, value: Any, shape: tuple[int | None, ...]) -> np.ndar
 
 def check_mapping(name: str, value: Any) -> Mapping:
     if not isinstance(value, Mapping):
-        raise ConfigError(f"{name} has the wrong type: expected a mapping, got {type(value).__name__}")
+        raise ConfigError(
+            f"{name} has the wrong type: expected a mapping, got {type(value).__name__}"
+        )
     return value
