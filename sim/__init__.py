@@ -1,0 +1,41 @@
+"""A pure-JAX TRC Labmate simulator with cone sonars (paper §4.1-4.2); see docs/simulator.md."""
+
+from .labmate import (
+    DEFAULT_MOUNTS,
+    LabmateEnv,
+    SimConfig,
+    SimParams,
+    SimState,
+    arc_step,
+    clearance,
+    drive,
+    make_params,
+    orient,
+    orient_pose,
+    paper_reward,
+    reset,
+    sonar_distances,
+    sonar_readings,
+    step,
+    validate_params,
+    zero_reward,
+)
+from .worlds import (
+    World,
+    load_world,
+    make_world,
+    random_world,
+    stack_worlds,
+    test_world,
+    training_world,
+    world_from_dict,
+    world_to_dict,
+)
+
+__all__ = [
+    "DEFAULT_MOUNTS", "LabmateEnv", "SimConfig", "SimParams", "SimState", "World", "arc_step",
+    "clearance", "drive", "load_world", "make_params", "make_world", "orient", "orient_pose",
+    "paper_reward", "random_world", "reset", "sonar_distances", "sonar_readings", "stack_worlds",
+    "step", "test_world", "training_world", "validate_params", "world_from_dict",
+    "world_to_dict", "zero_reward",
+]

@@ -1,0 +1,161 @@
+"""Exact 2-D geometry for the simulator: segments, rays, sonar wedges and the robot footprint.
+
+All functions are pure ``jax.numpy`` and broadcast over leading axes of the segment arrays, so
+one call handles all ``S`` wall segments of a world (``a, b: f32[S, 2]``). Invalid (padding)
+segments are masked by the callers with ``+inf``.
+
+Conventions: a point is ``f32[2]``; an angle is in radians, counter-clockwise from +x; a pose is
+``(x, y, theta)``.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+_EPS = 1e-12
+INF = jnp.inf
+
+
+def cross2(u, v):
+    """z-component of the 2-D cross product, broadcasting over leading axes."""
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def dot2(u, v):
+    return u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
+
+
+def unit(angle):
+    """Unit vector(s) at ``angle``: ``f32[..., 2]``."""
+    return jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
+
+
+def _norm(w):
+    return jnp.sqrt(jnp.maximum(dot2(w, w), 0.0))
+
+
+def point_segment_distance(p, a, b):
+    """Euclidean distance from point ``p`` to the segments ``[a, b]`` (``f32[...]``)."""
+    ab = b - a
+    ap = p - a
+    t = jnp.clip(dot2(ap, ab) / jnp.maximum(dot2(ab, ab), _EPS), 0.0, 1.0)
+    return _norm(ap - t[..., None] * ab)
+
+
+def ray_segment_distance(p, u, a, b):
+    """Distance along the ray ``p + s u`` (``s >= 0``, ``u`` a unit vector) to each segment.
+
+    ``+inf`` where the ray misses. A segment collinear with the ray counts as a miss (a set of
+    measure zero; the wedge routine below still sees it).
+    """
+    ab = b - a
+    ap = a - p
+    den = cross2(u, ab)
+    ok = jnp.abs(den) > 1e-12
+    safe = jnp.where(ok, den, 1.0)
+    s = cross2(ap, ab) / safe
+    t = cross2(ap, u) / safe
+    hit = ok & (s >= 0.0) & (t >= 0.0) & (t <= 1.0)
+    return jnp.where(hit, s, INF)
+
+
+def _clip_interval(lo, hi, c0, c1):
+    """Liang-Barsky: intersect ``[lo, hi]`` with ``{t : c0 + c1 t >= 0}`` (elementwise)."""
+    pos = c1 > 0.0
+    neg = c1 < 0.0
+    safe = jnp.where(c1 == 0.0, 1.0, c1)
+    root = -c0 / safe
+    lo = jnp.where(pos, jnp.maximum(lo, root), lo)
+    hi = jnp.where(neg, jnp.minimum(hi, root), hi)
+    # c1 == 0: the constraint holds for every t or for none.
+    bad = (c1 == 0.0) & (c0 < 0.0)
+    hi = jnp.where(bad, -1.0, hi)
+    return lo, hi
+
+
+def wedge_segment_distance(p, direction, half_angle, a, b):
+    """Exact minimum distance from the apex ``p`` to the part of each segment inside a wedge.
+
+    The wedge (a sonar cone) has its apex at ``p``, axis angle ``direction`` and half-opening
+    ``half_angle`` (``0 <= half_angle < pi/2``); it is unbounded in range. The part of a segment
+    inside the (convex) wedge is one sub-segment ``t in [lo, hi]``, found by clipping the
+    segment's parameter against the wedge's three half-planes (Liang-Barsky); the distance is
+    then the point-to-sub-segment distance. ``half_angle = 0`` (an idealized beam) degenerates
+    to a ray cast, which is also taken as an upper bound for every width (the axis lies in the
+    wedge), so the result is exact for both. Returns ``f32[...]``, ``+inf`` where the segment
+    does not enter the wedge.
+    """
+    d = unit(direction)
+    dl = unit(direction + half_angle)
+    dr = unit(direction - half_angle)
+    ab = b - a
+    w0 = a - p
+    lo = jnp.zeros(ab.shape[:-1], ab.dtype)
+    hi = jnp.ones(ab.shape[:-1], ab.dtype)
+    # right of the left edge: cross(dl, w) <= 0
+    lo, hi = _clip_interval(lo, hi, -cross2(dl, w0), -cross2(dl, ab))
+    # left of the right edge: cross(dr, w) >= 0
+    lo, hi = _clip_interval(lo, hi, cross2(dr, w0), cross2(dr, ab))
+    # in front of the apex: dot(d, w) >= 0 (only binding for half_angle = 0)
+    lo, hi = _clip_interval(lo, hi, dot2(d, w0), dot2(d, ab))
+    tp = -dot2(w0, ab) / jnp.maximum(dot2(ab, ab), _EPS)
+    t = jnp.clip(tp, lo, hi)
+    dist = _norm(w0 + t[..., None] * ab)
+    dist = jnp.where(lo <= hi, dist, INF)
+    return jnp.minimum(dist, ray_segment_distance(p, d, a, b))
+
+
+def to_frame(pose, pts):
+    """Express world points ``pts [..., 2]`` in the frame of ``pose = (x, y, theta)``."""
+    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    w = pts - pose[:2]
+    return jnp.stack([c * w[..., 0] + s * w[..., 1], -s * w[..., 0] + c * w[..., 1]], axis=-1)
+
+
+def from_frame(pose, pts):
+    """Map points given in the frame of ``pose`` to world coordinates."""
+    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    x = c * pts[..., 0] - s * pts[..., 1] + pose[0]
+    y = s * pts[..., 0] + c * pts[..., 1] + pose[1]
+    return jnp.stack([x, y], axis=-1)
+
+
+def box_segment_distance(hx, hy, a, b):
+    """Distance between the axis-aligned box ``|x| <= hx, |y| <= hy`` and segments ``[a, b]``.
+
+    Zero where they intersect. Exact: for disjoint convex sets the minimum is attained at a
+    vertex of one of them, so it is the minimum over the box corners to the segment and the
+    segment end points to the box; intersection is a Liang-Barsky clip against the slabs.
+    ``hx = hy = 0`` gives the point-segment distance (a circular robot).
+    """
+    ab = b - a
+    lo = jnp.zeros(ab.shape[:-1], ab.dtype)
+    hi = jnp.ones(ab.shape[:-1], ab.dtype)
+    lo, hi = _clip_interval(lo, hi, hx - a[..., 0], -ab[..., 0])
+    lo, hi = _clip_interval(lo, hi, hx + a[..., 0], ab[..., 0])
+    lo, hi = _clip_interval(lo, hi, hy - a[..., 1], -ab[..., 1])
+    lo, hi = _clip_interval(lo, hi, hy + a[..., 1], ab[..., 1])
+    inter = lo <= hi
+    h = jnp.stack([hx, hy])
+    signs = ((1, 1), (1, -1), (-1, 1), (-1, -1))
+    corners = jnp.stack([h * jnp.array(sg, ab.dtype) for sg in signs])
+    corners = corners.reshape((4,) + (1,) * (a.ndim - 1) + (2,))
+    dmin = jnp.min(point_segment_distance(corners, a, b), axis=0)
+
+    def pbox(q):
+        return _norm(jnp.maximum(jnp.abs(q) - h, 0.0))
+
+    dmin = jnp.minimum(dmin, jnp.minimum(pbox(a), pbox(b)))
+    return jnp.where(inter, 0.0, dmin)
+
+
+def footprint_clearance(pose, half_length, half_width, radius, a, b, offset=0.0):
+    """Clearance from the robot footprint to each segment (``<= 0``: contact).
+
+    The footprint is a rounded box: the box ``|x| <= half_length, |y| <= half_width`` in the
+    robot frame, grown by ``radius`` (``radius = 0``: a square/rectangle; half sizes 0: a
+    circle). ``offset`` shifts the box along the robot's x axis (used for swept shapes).
+    """
+    aa = to_frame(pose, a) - jnp.stack([offset, 0.0 * offset])
+    bb = to_frame(pose, b) - jnp.stack([offset, 0.0 * offset])
+    return box_segment_distance(half_length, half_width, aa, bb) - radius

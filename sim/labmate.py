@@ -1,0 +1,588 @@
+"""A pure-JAX simulator of the TRC Labmate with eight cone sonars (paper §4.1-4.2).
+
+Gymnax-shaped (without depending on gymnax)::
+
+    env = LabmateEnv(SimConfig())
+    params = make_params(world=training_world())          # validated, outside jit
+    obs, state = env.reset(key, params)
+    obs, state, reward, done, info = env.step(key, state, action, params)
+
+``SimConfig`` (frozen, hashable) holds everything that fixes a shape or a loop length;
+``SimParams`` is a pytree of ``float32`` arrays (including the world) that may be swept under
+``vmap`` without recompiling. SI units: m, rad, s.
+
+Model, per control period ``dt``:
+
+* **Drive** (jog mode): the command ``(v, omega)`` is clipped to ``[v_min, v_max] x
+  [-omega_max, omega_max]``; in each of ``n_substeps`` sub-steps the velocities move towards it
+  by at most ``acc * h`` and the pose follows the exact circular arc for constant ``(v, omega)``.
+  If the footprint would touch a wall the robot stops at the last free sub-step pose (bumper).
+* **Sonars**: reading ``i`` is the exact minimum distance from the sensor to any wall inside
+  its cone (``cone_width``; 0 = one ray), times ``1 + noise * N(0, 1)``, clipped to
+  ``[x_min, x_max]``; no echo within ``x_max`` -> ``x_max`` (time-out).
+* **Trial end** (§4.2): a collision (bumper, or a trigger sonar's noise-free distance below
+  ``trigger_dist``) or ``max_trial_steps`` steps. Then the orientation behaviour
+  (:func:`orient`) backs up if needed and turns the robot: after a collision towards free space,
+  after a time-out by a uniformly random angle. The robot is never teleported.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dcsjax.validation import ConfigError, check_int, check_real
+
+from . import geometry as g
+from .worlds import World, training_world
+
+# --------------------------------------------------------------------------- config / params
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Static configuration: everything that fixes an array shape or a loop length."""
+
+    n_sonars: int = 8
+    max_segments: int = 64
+    n_substeps: int = 4
+    max_trial_steps: int = 200
+    # [decision] orientation behaviour: heading candidates every 360/orient_bins degrees, and
+    # the back-up distances (m, >0 backwards, <0 forwards) tried in this order
+    orient_bins: int = 24
+    orient_backups: tuple[float, ...] = (0.0, 0.15, 0.3, 0.45, 0.6, -0.15, -0.3)
+    # run the orientation behaviour inside `step` (lax.cond); `batch_step` runs it in a
+    # separate, compacted pass instead
+    orient_in_step: bool = True
+    # rows of the compacted orientation pass in `batch_step` (None: batch // 8, at least 1)
+    orient_pass_size: int | None = None
+
+    def __post_init__(self):
+        check_int("SimConfig.n_sonars", self.n_sonars, lo=1, hi=64)
+        check_int("SimConfig.max_segments", self.max_segments, lo=1, hi=100_000)
+        check_int("SimConfig.n_substeps", self.n_substeps, lo=1, hi=1000)
+        check_int("SimConfig.max_trial_steps", self.max_trial_steps, lo=1)
+        check_int("SimConfig.orient_bins", self.orient_bins, lo=4, hi=360)
+        if len(self.orient_backups) == 0:
+            raise ConfigError("SimConfig.orient_backups is empty: give at least (0.0,)")
+        for b in self.orient_backups:
+            check_real("SimConfig.orient_backups[i]", b, lo=-2.0, hi=2.0)
+        if self.orient_pass_size is not None:
+            check_int("SimConfig.orient_pass_size", self.orient_pass_size, lo=1)
+
+
+# [decision] sonar layout (Fig. 4 is not in our copy): sensors 0-3 on the front edge at +30,
+# +10, -10, -30 deg (their 20 deg cones tile -40..+40 deg), 4 right, 5/6 rear, 7 left.
+DEFAULT_MOUNTS = np.array(
+    [
+        [0.375, 0.30, math.radians(30)],
+        [0.375, 0.10, math.radians(10)],
+        [0.375, -0.10, math.radians(-10)],
+        [0.375, -0.30, math.radians(-30)],
+        [0.0, -0.375, math.radians(-90)],
+        [-0.375, -0.20, math.radians(-150)],
+        [-0.375, 0.20, math.radians(150)],
+        [0.0, 0.375, math.radians(90)],
+    ],
+    np.float32,
+)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class SimParams:
+    """Traced parameters (a pytree of float32 arrays). Build with :func:`make_params`."""
+
+    dt: jax.Array  # control period (s)
+    v_min: jax.Array  # forward velocity limits (m/s)
+    v_max: jax.Array
+    omega_max: jax.Array  # turn-rate limit (rad/s)
+    acc_v: jax.Array  # acceleration limits (m/s^2, rad/s^2)
+    acc_omega: jax.Array
+    half_length: jax.Array  # footprint: box |x|<=hl, |y|<=hw grown by radius (m)
+    half_width: jax.Array
+    radius: jax.Array
+    mounts: jax.Array  # f32[K, 3] sonar (x, y, angle) in the robot frame
+    cone_width: jax.Array  # full opening angle of a sonar cone (rad)
+    noise: jax.Array  # relative Gaussian noise of a reading
+    x_min: jax.Array  # reading range (m); no echo -> x_max
+    x_max: jax.Array
+    trigger_dist: jax.Array  # a trigger sonar closer than this ends the trial (m)
+    trigger_mask: jax.Array  # bool[K] sonars that trigger (and orient): 0-3
+    free_dist: jax.Array  # orientation: front distance counted as free space (m)
+    orient_margin: jax.Array  # orientation: clearance kept beyond contact/trigger (m)
+    heading_jitter: jax.Array  # reset: start heading + U(-j, j) (rad)
+    world: World
+
+    def replace(self, **kw) -> SimParams:
+        return dataclasses.replace(self, **kw)
+
+
+def make_params(
+    world: World | None = None,
+    *,
+    sonar: str = "realistic",
+    config: SimConfig | None = None,
+    **overrides,
+) -> SimParams:
+    """Validated traced parameters. ``sonar="realistic"`` (20 deg cone, 5 % noise, paper
+    §4.1/4.3) or ``"ideal"`` (one ray, no noise); any field may be overridden by keyword.
+
+    Raises :class:`ConfigError` naming the field and its allowed range.
+    """
+    config = config or SimConfig()
+    if sonar not in ("realistic", "ideal"):
+        raise ConfigError(f"make_params: sonar = {sonar!r} is not allowed: 'realistic' or 'ideal'")
+    k = config.n_sonars
+    mounts = DEFAULT_MOUNTS if k == 8 else _ring_mounts(k)
+    values = dict(
+        dt=0.1,  # paper: 8 sonars at a 2 m time-out need ~94 ms per cycle
+        v_min=0.0,  # [decision] jog forward only; the orientation behaviour backs up
+        v_max=0.5,  # [decision] Labmate limits (paper gives none)
+        omega_max=1.0,
+        acc_v=1.0,
+        acc_omega=3.0,
+        half_length=0.375,
+        half_width=0.375,
+        radius=0.0,
+        mounts=mounts,
+        cone_width=math.radians(20.0) if sonar == "realistic" else 0.0,
+        noise=0.05 if sonar == "realistic" else 0.0,
+        x_min=0.2,
+        x_max=2.0,
+        trigger_dist=0.2,
+        trigger_mask=np.arange(k) < min(4, k),
+        free_dist=1.0,  # [decision] "front sensors indicate free space" = all >= 1 m
+        orient_margin=0.05,
+        heading_jitter=math.pi,  # [decision] reset at the start position, random heading
+    )
+    unknown = set(overrides) - set(values) - {"world"}
+    if unknown:
+        from dcsjax.validation import check_keys
+
+        check_keys("make_params", sorted(unknown), list(values) + ["world"])
+    values.update(overrides)
+    if world is None:
+        world = training_world(config.max_segments)
+    p = SimParams(
+        **{
+            n: jnp.asarray(v, jnp.bool_ if n == "trigger_mask" else jnp.float32)
+            for n, v in values.items()
+        },
+        world=world,
+    )
+    validate_params(p, config)
+    return p
+
+
+def _ring_mounts(k):
+    a = 2 * np.pi * np.arange(k) / k
+    return np.stack([0.375 * np.cos(a), 0.375 * np.sin(a), a], axis=1).astype(np.float32)
+
+
+def validate_params(p: SimParams, config: SimConfig) -> None:
+    """Check every traced value (scalars or arrays) outside ``jit``."""
+    check_real("SimParams.dt", p.dt, lo=0.0, lo_open=True, hi=10.0)
+    check_real("SimParams.v_max", p.v_max, lo=0.0, hi=5.0)
+    check_real("SimParams.v_min", p.v_min, lo=-5.0, hi=0.0)
+    check_real("SimParams.omega_max", p.omega_max, lo=0.0, hi=20.0)
+    check_real("SimParams.acc_v", p.acc_v, lo=0.0, lo_open=True)
+    check_real("SimParams.acc_omega", p.acc_omega, lo=0.0, lo_open=True)
+    check_real("SimParams.half_length", p.half_length, lo=0.0, hi=5.0)
+    check_real("SimParams.half_width", p.half_width, lo=0.0, hi=5.0)
+    check_real("SimParams.radius", p.radius, lo=0.0, hi=5.0)
+    check_real("SimParams.cone_width", p.cone_width, lo=0.0, hi=2.0944)
+    check_real("SimParams.noise", p.noise, lo=0.0, hi=1.0)
+    check_real("SimParams.x_min", p.x_min, lo=0.0)
+    check_real("SimParams.x_max", p.x_max, lo=0.0, lo_open=True, hi=100.0)
+    if np.any(np.asarray(p.x_min) >= np.asarray(p.x_max)):
+        raise ConfigError(f"SimParams.x_min = {p.x_min} is out of range: must be < x_max")
+    check_real("SimParams.trigger_dist", p.trigger_dist, lo=0.0, hi=float(np.max(p.x_max)))
+    check_real("SimParams.free_dist", p.free_dist, lo=0.0)
+    check_real("SimParams.orient_margin", p.orient_margin, lo=0.0, hi=1.0)
+    check_real("SimParams.heading_jitter", p.heading_jitter, lo=0.0, hi=3.1416)
+    m = np.asarray(p.mounts)
+    if m.shape[-2:] != (config.n_sonars, 3) or not np.all(np.isfinite(m)):
+        raise ConfigError(
+            f"SimParams.mounts has shape {m.shape}: expected finite (n_sonars={config.n_sonars}, 3)"
+        )
+    if np.asarray(p.trigger_mask).shape[-1:] != (config.n_sonars,):
+        raise ConfigError(f"SimParams.trigger_mask must have n_sonars = {config.n_sonars} entries")
+    if p.world.walls.shape[-3] != config.max_segments:
+        raise ConfigError(
+            f"SimParams.world has {p.world.walls.shape[-3]} segment slots: expected "
+            f"SimConfig.max_segments = {config.max_segments}"
+        )
+    # No tunnelling: in one sub-step no point of the footprint may move further than half the
+    # footprint's thinnest extent, so a zero-thickness wall cannot be crossed unseen.
+    h = np.asarray(p.dt) / config.n_substeps
+    rc = np.hypot(np.asarray(p.half_length), np.asarray(p.half_width)) + np.asarray(p.radius)
+    step = (np.maximum(np.asarray(p.v_max), -np.asarray(p.v_min))
+            + np.asarray(p.omega_max) * rc) * h
+    thin = np.minimum(np.asarray(p.half_length), np.asarray(p.half_width)) + np.asarray(p.radius)
+    if np.any(thin <= 0.0):
+        raise ConfigError("SimParams footprint is empty: half sizes + radius must be > 0")
+    if np.any(step > thin):
+        raise ConfigError(
+            f"SimConfig.n_substeps = {config.n_substeps} is too small: a footprint point moves "
+            f"{float(np.max(step)):.3f} m per sub-step, must be <= {float(np.min(thin)):.3f} m "
+            "(raise n_substeps or lower v_max/omega_max)"
+        )
+
+
+# --------------------------------------------------------------------------- state
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class SimState:
+    pose: jax.Array  # f32[3] (x, y, theta)
+    vel: jax.Array  # f32[2] current (v, omega)
+    t: jax.Array  # i32 steps in the current trial
+    trial_distance: jax.Array  # f32 distance travelled in the current trial (m)
+    readings: jax.Array  # f32[K] last sonar readings (the observation)
+    pending: jax.Array  # i32 0: none, 1: collision, 2: time-out awaiting orientation
+
+    def replace(self, **kw) -> SimState:
+        return dataclasses.replace(self, **kw)
+
+
+# --------------------------------------------------------------------------- kinematics
+
+
+def arc_step(pose, v, omega, h):
+    """Exact pose after driving ``h`` seconds at constant ``(v, omega)`` (circular arc).
+
+    ``Delta x = v h cos(theta + omega h / 2) sinc(omega h / 2)`` (same with sin for y), which
+    equals ``v/omega (sin(theta + omega h) - sin theta)`` and stays exact as omega -> 0.
+    """
+    half = 0.5 * omega * h
+    s = jnp.sinc(half / jnp.pi)
+    mid = pose[2] + half
+    step = v * h * s
+    return jnp.stack([pose[0] + step * jnp.cos(mid), pose[1] + step * jnp.sin(mid),
+                      pose[2] + omega * h])
+
+
+def wrap_angle(a):
+    return jnp.mod(a + jnp.pi, 2 * jnp.pi) - jnp.pi
+
+
+def clearance(pose, params: SimParams, offset=0.0, extra_length=0.0):
+    """Minimum footprint-to-wall clearance (m, ``<= 0``: contact) over valid segments."""
+    w = params.world
+    c = g.footprint_clearance(
+        pose, params.half_length + extra_length, params.half_width, params.radius,
+        w.walls[:, 0], w.walls[:, 1], offset,
+    )
+    return jnp.min(jnp.where(w.valid, c, jnp.inf))
+
+
+def sonar_distances(pose, params: SimParams):
+    """Noise-free sonar distances ``f32[K]``: exact wedge minimum (``inf`` = nothing in cone)."""
+    w = params.world
+    m = params.mounts
+    p = g.from_frame(pose, m[:, :2])  # [K, 2]
+    ang = pose[2] + m[:, 2]
+    d = g.wedge_segment_distance(
+        p[:, None, :], ang[:, None], 0.5 * params.cone_width,
+        w.walls[None, :, 0], w.walls[None, :, 1],
+    )  # [K, S]
+    return jnp.min(jnp.where(w.valid[None, :], d, jnp.inf), axis=1)
+
+
+def sonar_readings(key, distances, params: SimParams):
+    """Readings from true distances: 5 % relative noise, clip to [x_min, x_max], time-out."""
+    eps = jax.random.normal(key, distances.shape, jnp.float32)
+    # [decision] noise multiplies echoes only; a time-out reads exactly x_max
+    noisy = jnp.clip(distances * (1.0 + params.noise * eps), params.x_min, params.x_max)
+    return jnp.where(distances >= params.x_max, params.x_max, noisy).astype(jnp.float32)
+
+
+def drive(pose, vel, action, params: SimParams, n_substeps: int):
+    """Integrate one control period. Returns ``(pose, vel, bumped, distance)``."""
+    h = params.dt / n_substeps
+    cmd_v = jnp.clip(action[0], params.v_min, params.v_max)
+    cmd_w = jnp.clip(action[1], -params.omega_max, params.omega_max)
+
+    def body(carry, _):
+        pose, v, w, stopped, dist = carry
+        v1 = v + jnp.clip(cmd_v - v, -params.acc_v * h, params.acc_v * h)
+        w1 = w + jnp.clip(cmd_w - w, -params.acc_omega * h, params.acc_omega * h)
+        new = arc_step(pose, v1, w1, h)
+        hit = clearance(new, params) <= 0.0
+        move = ~stopped & ~hit
+        pose = jnp.where(move, new, pose)
+        dist = dist + jnp.where(move, jnp.abs(v1) * h, 0.0)
+        stopped = stopped | hit
+        v = jnp.where(stopped, 0.0, v1)
+        w = jnp.where(stopped, 0.0, w1)
+        return (pose, v, w, stopped, dist), None
+
+    init = (pose, vel[0], vel[1], jnp.array(False), jnp.array(0.0, jnp.float32))
+    (pose, v, w, bumped, dist), _ = jax.lax.scan(body, init, None, length=n_substeps)
+    return pose, jnp.stack([v, w]), bumped, dist
+
+
+# --------------------------------------------------------------------------- orientation
+
+
+def orient_pose(key, pose, collided, params: SimParams, config: SimConfig):
+    """The orientation behaviour (paper §4.2) as one cheap, analytic pass.
+
+    1. **Back up** (only if needed): the first distance ``b`` in ``config.orient_backups`` for
+       which the straight path to ``pose - b * heading`` is free (the swept footprint, a
+       longer rounded box, has clearance > 0) and at the new pivot a disc of the footprint's
+       circumscribed radius + ``orient_margin`` is free, so the robot can then turn on the
+       spot to *any* heading without touching a wall.
+    2. **Turn.** After a time-out: by a uniformly random angle. After a collision: towards free
+       space. From the pivot, a polar profile of exact wedge minima (``orient_bins`` wedges)
+       gives, for each candidate heading, a lower bound on every trigger sonar's distance
+       (a wall point within distance ``r`` of a sensor mounted ``|m|`` from the pivot lies
+       within ``r + |m|`` of the pivot, in the polar sector spanned by the mount direction and
+       the cone). [decision] Pick the smallest turn whose bound is ``>= free_dist``; if none,
+       the most open heading.
+
+    Cost: ``len(orient_backups)`` point/box distances + ``orient_bins`` wedges per segment,
+    independent of the outcome. Returns ``(pose, ok, backup, turn)``; ``ok`` means the final
+    pose is collision-free with margin and every trigger sonar's true distance is
+    ``>= trigger_dist + orient_margin`` (after a collision) — guaranteed by construction.
+    """
+    w = params.world
+    a, b = w.walls[:, 0], w.walls[:, 1]
+    th = pose[2]
+    u = jnp.stack([jnp.cos(th), jnp.sin(th)])
+    backs = jnp.asarray(config.orient_backups, jnp.float32)
+    rc = jnp.hypot(params.half_length, params.half_width) + params.radius
+
+    def feasible(bk):
+        pivot = pose[:2] - bk * u
+        disc = jnp.min(jnp.where(w.valid, g.point_segment_distance(pivot, a, b), jnp.inf))
+        swept = clearance(pose, params, offset=-0.5 * bk, extra_length=0.5 * jnp.abs(bk))
+        return (swept > 0.0) & (disc >= rc + params.orient_margin), pivot
+
+    ok_b, pivots = jax.vmap(feasible)(backs)
+    any_b = jnp.any(ok_b)
+    ib = jnp.argmax(ok_b)
+    backup = jnp.where(any_b, backs[ib], 0.0)
+    pivot = jnp.where(any_b, pivots[ib], pose[:2])
+
+    # polar profile around the pivot, bins relative to the current heading
+    nb = config.orient_bins
+    delta = 2 * math.pi / nb
+    rel = delta * jnp.arange(nb, dtype=jnp.float32)
+    prof = g.wedge_segment_distance(
+        pivot[None, None, :], (th + rel)[:, None], 0.5 * delta + 1e-4, a[None], b[None]
+    )
+    prof = jnp.min(jnp.where(w.valid[None, :], prof, jnp.inf), axis=1)  # [nb]
+    # sector of each sonar relative to the robot heading: hull of mount direction and cone
+    m = params.mounts
+    rm = jnp.hypot(m[:, 0], m[:, 1])
+    gam = jnp.where(rm > 1e-6, jnp.arctan2(m[:, 1], m[:, 0]), m[:, 2])
+    off = wrap_angle(gam - m[:, 2])
+    half = 0.5 * params.cone_width
+    lo = m[:, 2] + jnp.minimum(off, -half)
+    hi = m[:, 2] + jnp.maximum(off, half)
+    mid, hw = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    # bin j seen from candidate heading k sits at relative angle (j - k) delta
+    overlap = jnp.abs(wrap_angle(rel[None, :] - mid[:, None])) <= 0.5 * delta + hw[:, None] + 1e-4
+    idx = (np.arange(nb)[:, None] + np.arange(nb)[None, :]) % nb  # [k, j - k]
+    shifted = prof[idx]  # [k, m] = prof[k + m]
+    bound = jnp.min(jnp.where(overlap[None], shifted[:, None, :], jnp.inf), axis=2) - rm[None]
+    opening = jnp.min(jnp.where(params.trigger_mask[None], bound, jnp.inf), axis=1)  # [nb]
+    opening = jnp.minimum(opening, params.x_max)
+    turn_k = wrap_angle(rel)
+    free = opening >= params.free_dist
+    score = jnp.where(free, 10.0 - jnp.abs(turn_k), opening - 10.0)
+    k = jnp.argmax(score)
+    rand_turn = jax.random.uniform(key, (), jnp.float32, -jnp.pi, jnp.pi)
+    turn = jnp.where(collided, turn_k[k], rand_turn)
+    turn = jnp.where(any_b, turn, 0.0)
+    new_pose = jnp.stack([pivot[0], pivot[1], wrap_angle(th + turn)])
+    ok = any_b & (~collided | (opening[k] >= params.trigger_dist + params.orient_margin))
+    return new_pose, ok, backup, turn
+
+
+def orient(key, state: SimState, params: SimParams, config: SimConfig):
+    """Apply the orientation behaviour to a state whose trial just ended (``state.pending``).
+
+    Returns the new state of the next trial (``t = 0``, stopped, fresh readings) and an info
+    dict ``{orient_ok, orient_backup, orient_turn}``. Exposed separately so that batched
+    callers can run it in its own pass over only the robots that need it.
+    """
+    k_rot, k_noise = jax.random.split(key)
+    pose, ok, backup, turn = orient_pose(k_rot, state.pose, state.pending == 1, params, config)
+    readings = sonar_readings(k_noise, sonar_distances(pose, params), params)
+    new = SimState(
+        pose=pose, vel=jnp.zeros(2, jnp.float32), t=jnp.array(0, jnp.int32),
+        trial_distance=jnp.array(0.0, jnp.float32), readings=readings,
+        pending=jnp.array(0, jnp.int32),
+    )
+    return new, {"orient_ok": ok, "orient_backup": backup, "orient_turn": turn}
+
+
+# --------------------------------------------------------------------------- env
+
+
+def zero_reward(state, action, next_state, info, params):
+    """Default reward hook: 0 (the RL experiment computes its own reinforcement)."""
+    return jnp.array(0.0, jnp.float32)
+
+
+def paper_reward(state, action, next_state, info, params):
+    """Example hook, eqs. (17)-(18): ``r = Psi(s_t) - Psi(s_{t-1})``, -100 at a collision."""
+
+    def psi(s):
+        phi = jnp.sqrt(jnp.clip((s - params.x_min) / (params.x_max - params.x_min), 0.0, 1.0))
+        c = params.trigger_mask.astype(jnp.float32)
+        return jnp.sum(c * phi) / jnp.sum(c)
+
+    r = psi(info["terminal_obs"]) - psi(state.readings)
+    return jnp.where(info["collision"], -100.0, r)
+
+
+class LabmateEnv:
+    """The simulator with a fixed static config (hashable; safe to close over in ``jit``)."""
+
+    def __init__(self, config: SimConfig | None = None, reward_fn: Callable | None = None):
+        self.config = config or SimConfig()
+        self.reward_fn = reward_fn or zero_reward
+
+    def default_params(self, world: World | None = None, **kw) -> SimParams:
+        return make_params(world, config=self.config, **kw)
+
+    # ---- gymnax-shaped API
+    def reset(self, key, params: SimParams):
+        """Robot at the world's start position, heading + U(-heading_jitter, heading_jitter)."""
+        k_h, k_n = jax.random.split(key)
+        start = params.world.start
+        th = start[2] + jax.random.uniform(k_h, (), jnp.float32, -1.0, 1.0) * params.heading_jitter
+        pose = jnp.stack([start[0], start[1], wrap_angle(th)]).astype(jnp.float32)
+        readings = sonar_readings(k_n, sonar_distances(pose, params), params)
+        state = SimState(
+            pose=pose, vel=jnp.zeros(2, jnp.float32), t=jnp.array(0, jnp.int32),
+            trial_distance=jnp.array(0.0, jnp.float32), readings=readings,
+            pending=jnp.array(0, jnp.int32),
+        )
+        return readings, state
+
+    def step_core(self, key, state: SimState, action, params: SimParams):
+        """Drive, sense and detect the trial end; no orientation. Returns
+        ``(terminal_state, reward, info, orient_key)``; ``terminal_state.pending`` is 1 after a
+        collision, 2 after a time-out."""
+        k_noise, k_orient = jax.random.split(key)
+        action = jnp.asarray(action, jnp.float32)
+        pose, vel, bumped, dist = drive(state.pose, state.vel, action, params,
+                                        self.config.n_substeps)
+        true = sonar_distances(pose, params)
+        readings = sonar_readings(k_noise, true, params)
+        # [decision] the trigger uses the noise-free distance, so noise cannot end a trial
+        triggered = jnp.any(params.trigger_mask & (true < params.trigger_dist))
+        collision = bumped | triggered
+        t = state.t + 1
+        timeout = ~collision & (t >= self.config.max_trial_steps)
+        done = collision | timeout
+        term = SimState(
+            pose=pose, vel=vel, t=t, trial_distance=state.trial_distance + dist,
+            readings=readings,
+            pending=jnp.where(collision, 1, jnp.where(timeout, 2, 0)).astype(jnp.int32),
+        )
+        info = {
+            "collision": collision, "bumper": bumped, "sonar_trigger": triggered,
+            "timeout": timeout, "done": done, "distance": dist,
+            "trial_distance": term.trial_distance, "trial_steps": t, "pose": pose,
+            "terminal_obs": readings, "true_distances": true,
+        }
+        reward = self.reward_fn(state, action, term, info, params)
+        return term, reward, info, k_orient
+
+    def step(self, key, state: SimState, action, params: SimParams):
+        """``(obs, state, reward, done, info)``; on ``done`` the returned state/obs are those of
+        the next trial (after the orientation behaviour), the terminal ones are in ``info``."""
+        term, reward, info, k_orient = self.step_core(key, state, action, params)
+        if not self.config.orient_in_step:
+            return term.readings, term, reward, info["done"], info
+
+        def do(_):
+            return orient(k_orient, term, params, self.config)
+
+        def skip(_):
+            z = jnp.array(0.0, jnp.float32)
+            return term, {"orient_ok": jnp.array(True), "orient_backup": z, "orient_turn": z}
+
+        new, oinfo = jax.lax.cond(info["done"], do, skip, None)
+        info = {**info, **oinfo}
+        return new.readings, new, reward, info["done"], info
+
+    def orient(self, key, state: SimState, params: SimParams):
+        return orient(key, state, params, self.config)
+
+    def batch_step(self, keys, states, actions, params, params_axis=None):
+        """``vmap(step)`` over a batch, with the orientation behaviour in a separate pass.
+
+        Under ``vmap`` both branches of ``lax.cond`` run for every robot; here the (costly)
+        orientation runs only for the robots whose trial ended: their indices are compacted
+        into a fixed-size buffer of ``orient_pass_size`` rows (all robots if more ended, and
+        nothing if none). The result equals ``vmap(step)`` with the same keys.
+        ``params_axis``: ``None`` (shared params) or a ``vmap`` in_axes prefix such as ``0``.
+        """
+        n = keys.shape[0]
+        core = jax.vmap(self.step_core, in_axes=(0, 0, 0, params_axis))
+        term, reward, info, k_or = core(keys, states, actions, params)
+        done = info["done"]
+        cap = self.config.orient_pass_size or max(1, n // 8)
+        cap = min(cap, n)
+        orient_c = functools.partial(orient, config=self.config)
+        z = jnp.zeros(n, jnp.float32)
+
+        def none(_):
+            return term, {"orient_ok": jnp.ones(n, bool), "orient_backup": z, "orient_turn": z}
+
+        def full(_):
+            new, oi = jax.vmap(orient_c, in_axes=(0, 0, params_axis))(k_or, term, params)
+            sel = lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
+            base = none(None)
+            return jax.tree.map(sel, new, term), jax.tree.map(sel, oi, base[1])
+
+        def compact(_):
+            (idx,) = jnp.nonzero(done, size=cap, fill_value=n)
+            gi = jnp.minimum(idx, n - 1)
+            take = lambda x: x[gi]  # noqa: E731
+            if params_axis is None:
+                sub_params, p_ax = params, None
+            else:
+                bp = jax.vmap(lambda p: p, in_axes=(params_axis,), axis_size=n)(params)
+                sub_params, p_ax = jax.tree.map(take, bp), 0
+            ov = jax.vmap(orient_c, in_axes=(0, 0, p_ax))
+            new, oi = ov(k_or[gi], jax.tree.map(take, term), sub_params)
+            put = lambda full_, part: full_.at[idx].set(part, mode="drop")  # noqa: E731
+            base = none(None)
+            return jax.tree.map(put, term, new), jax.tree.map(put, base[1], oi)
+
+        count = jnp.sum(done)
+        branch = jnp.where(count == 0, 0, jnp.where(count <= cap, 1, 2))
+        new, oinfo = jax.lax.switch(branch, [none, compact, full], None)
+        info = {**info, **oinfo}
+        return new.readings, new, reward, done, info
+
+
+# --------------------------------------------------------------------------- functional API
+
+def _env(config):
+    return LabmateEnv(config) if config is not None else LabmateEnv()
+
+
+def reset(key, params: SimParams, config: SimConfig | None = None):
+    """Functional form of :meth:`LabmateEnv.reset`."""
+    return _env(config).reset(key, params)
+
+
+def step(key, state: SimState, action, params: SimParams, config: SimConfig | None = None):
+    """Functional form of :meth:`LabmateEnv.step` (zero reward)."""
+    return _env(config).step(key, state, action, params)
