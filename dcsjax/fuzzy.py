@@ -95,9 +95,11 @@ class RuleTable:
             for need in ("if", "then"):
                 if need not in rec:
                     raise ConfigError(f"rule {r}: missing key {need!r}")
-            ante.append(np.asarray(rec["if"], float))
+            if not isinstance(rec["then"], Mapping):
+                raise ConfigError(f"rule {r}: 'then' must map output leaves to values")
+            ante.append(check_shape(f"rule {r} 'if'", rec["if"], (None,)))
             for k, v in rec["then"].items():
-                cons.setdefault(k, []).append(np.asarray(v, float))
+                cons.setdefault(k, []).append(_finite(f"rule {r} 'then'[{k!r}]", v))
             nb = rec.get("neighbours", [])
             st = rec.get("links", [1.0] * len(nb))
             if len(st) != len(nb):
@@ -178,6 +180,15 @@ class RuleTable:
             tail = f"   [neighbours: {', '.join(f'R{j}' for j in nb)}]" if nb.size else ""
             lines.append(f"R{r}: IF {ante} THEN {' ∧ '.join(parts)}{tail}")
         return "\n".join(lines)
+
+
+def _finite(name: str, value) -> np.ndarray:
+    """Finite numbers of any shape (validated flat, returned in the given shape)."""
+    try:
+        raw = np.asarray(value)
+    except ValueError:
+        raise ConfigError(f"{name} is not a regular array of numbers") from None
+    return check_shape(name, raw.reshape(-1), (None,)).reshape(raw.shape)
 
 
 def export_rules(state: net.DCSState) -> RuleTable:

@@ -72,7 +72,13 @@ class DCSConfig:
             name, shape = item
             if not isinstance(name, str) or not name:
                 raise ConfigError(f"DCSConfig.outputs key {name!r} must be a non-empty string")
-            shape = (shape,) if isinstance(shape, int | np.integer) else tuple(shape)
+            if isinstance(shape, int | np.integer):
+                shape = (shape,)
+            elif not isinstance(shape, tuple | list):
+                raise ConfigError(
+                    f"DCSConfig.outputs[{name!r}] = {shape!r} has the wrong type: "
+                    "a shape is an int or a tuple of ints"
+                )
             for s in shape:
                 check_int(f"DCSConfig.outputs[{name!r}] shape entry", s, lo=1, hi=1_000_000)
             norm.append((name, tuple(int(s) for s in shape)))

@@ -81,3 +81,49 @@ def three_squares(n: int, seed: int = 0) -> np.ndarray:
     parts.append(np.stack([0.35 + 0.3 * t, 0.7 + 0.01 * rng.standard_normal(len(t))], 1))
     x = np.concatenate(parts).astype(np.float32)
     return x[rng.permutation(len(x))]
+
+
+def supervised_probe_setup(n_max: int = 40, learning_rate=0.5):
+    """The learner and hyper-parameters used by the tests and the demo for the bump probe:
+    an online phase that grows the network, then a fine-tuning phase with smaller steps,
+    frozen centers and no growth (the same compiled program: only values change)."""
+    from dcsjax.network import DCSConfig, DCSParams
+    from dcsjax.supervised import Supervised, SupervisedParams
+
+    learner = Supervised(DCSConfig(n_max=n_max, dim=2, outputs={"y": 1}))
+    common = dict(alpha=0.95, theta=0.05, resource_decay=0.9995, d=0.07)
+    grow = SupervisedParams.create(
+        learning_rate=learning_rate,
+        insert_interval=100.0,
+        dcs=DCSParams.create(
+            eps_b=0.005, eps_n=0.0005, err_threshold=0.01, act_threshold=0.0003, **common
+        ),
+    )
+    tune = SupervisedParams.create(
+        learning_rate=0.05,
+        insert_interval=100.0,
+        dcs=DCSParams.create(eps_b=0.0, eps_n=0.0, err_threshold=1e9, act_threshold=0.0, **common),
+    )
+    return learner, grow, tune
+
+
+def vq_probe_setup(n_max: int = 40):
+    """Vector quantizer and hyper-parameters for the topology probes."""
+    from dcsjax.network import DCSConfig, DCSParams
+    from dcsjax.unsupervised import VectorQuantizer, VQParams
+
+    vq = VectorQuantizer(DCSConfig(n_max=n_max, dim=2, outputs={}))
+    params = VQParams.create(
+        insert_interval=100.0,
+        dcs=DCSParams.create(
+            d=0.1,
+            err_threshold=0.05,
+            act_threshold=0.01,
+            eps_b=0.02,
+            eps_n=0.001,
+            alpha=0.9,
+            theta=0.05,
+            resource_decay=0.995,
+        ),
+    )
+    return vq, params

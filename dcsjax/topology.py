@@ -15,6 +15,8 @@ from scipy.sparse.csgraph import connected_components
 
 from dcsjax.network import DCSState, undirected_edges
 
+__all__ = ["compare", "components", "induced_delaunay_edges", "live_units", "undirected_edges"]
+
 
 def _best_two(state: DCSState, samples: np.ndarray, batch: int = 4096) -> np.ndarray:
     """``[M, 2]`` (bmu, second) unit indices of every sample, in float64."""

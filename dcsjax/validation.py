@@ -23,15 +23,16 @@ class ConfigError(ValueError):
 
 
 def _as_array(name: str, value: Any) -> np.ndarray:
-    if isinstance(value, bool | np.bool_):
-        raise ConfigError(f"{name} = {value!r} has the wrong type: expected a number, got a bool")
+    wrong = f"{name} = {value!r} has the wrong type: expected a number or an array of numbers"
+    if value is None or isinstance(value, str | bytes | bool | np.bool_):
+        raise ConfigError(wrong)
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        raw = np.asarray(value)
     except (TypeError, ValueError):
-        raise ConfigError(
-            f"{name} = {value!r} has the wrong type: expected a number or an array of numbers"
-        ) from None
-    return arr
+        raise ConfigError(wrong) from None
+    if raw.dtype.kind not in "iuf":  # no bools, strings, objects or complex numbers
+        raise ConfigError(wrong)
+    return raw.astype(np.float64)
 
 
 def _show(arr: np.ndarray) -> str:

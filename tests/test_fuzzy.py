@@ -458,21 +458,11 @@ def test_error_nonfinite_and_bad_connect():
         rules_to_network(CFG8, recs)
 
 
-@pytest.mark.xfail(
-    reason="fuzzy.RuleTable.from_records: a non-mapping 'then' raises AttributeError "
-    "(rec['then'].items()) instead of a ConfigError naming the rule",
-    strict=True,
-)
 def test_error_then_not_mapping():
     with pytest.raises(ConfigError, match="rule 0"):
         RuleTable.from_records([{"if": [0.0] * 8, "then": [0.3, 0.0]}])
 
 
-@pytest.mark.xfail(
-    reason="fuzzy.RuleTable.from_records: a non-numeric antecedent raises a bare ValueError "
-    "from np.asarray(rec['if'], float) instead of a ConfigError naming the rule",
-    strict=True,
-)
 def test_error_non_numeric_antecedent():
     with pytest.raises(ConfigError, match="rule 0"):
         RuleTable.from_records([{"if": ["a"] * 8, "then": GOOD}])

@@ -72,22 +72,12 @@ def test_dcs_params_wrong_type(value):
         DCSParams.create(d=value)
 
 
-@pytest.mark.xfail(
-    reason="validation._as_array: np.asarray(value, dtype=float64) parses numeric strings, so "
-    "DCSParams.create(d='0.5') is accepted as 0.5 instead of raising 'wrong type'",
-    strict=True,
-)
 @pytest.mark.parametrize("value", ["0.5", b"0.5"])
 def test_dcs_params_numeric_string_rejected(value):
     with pytest.raises(ConfigError, match=r"DCSParams\.d = .* wrong type"):
         DCSParams.create(d=value)
 
 
-@pytest.mark.xfail(
-    reason="validation._as_array only rejects scalar bools: a bool array such as "
-    "np.array([True, True]) is silently converted to 1.0",
-    strict=True,
-)
 def test_dcs_params_bool_array_rejected():
     with pytest.raises(ConfigError, match=r"DCSParams\.alpha"):
         DCSParams.create(alpha=np.array([True, True]))
@@ -200,7 +190,7 @@ def test_config_dim(dim):
         ({"y": -2}, r"shape entry = -2 is out of range"),
         ({"y": (2, 0)}, r"shape entry = 0 is out of range"),
         ({"y": True}, r"shape entry = True has the wrong type"),
-        ({"y": "ab"}, r"shape entry = 'a' has the wrong type"),
+        ({"y": "ab"}, r"outputs\['y'\] = 'ab' has the wrong type"),
         ({"": 1}, r"key '' must be a non-empty string"),
         ({1: 1}, r"key 1 must be a non-empty string"),
         (5, r"DCSConfig\.outputs must be a mapping"),
@@ -213,11 +203,6 @@ def test_config_bad_outputs(outputs, pattern):
         DCSConfig(n_max=4, dim=2, outputs=outputs)
 
 
-@pytest.mark.xfail(
-    reason="network.DCSConfig.__post_init__ (line 75: tuple(shape)) raises a bare TypeError "
-    "for a non-integer, non-iterable shape such as 1.5 or None instead of a ConfigError",
-    strict=True,
-)
 @pytest.mark.parametrize("shape", [1.5, None])
 def test_config_non_iterable_output_shape(shape):
     with pytest.raises(ConfigError, match=r"DCSConfig\.outputs\['y'\]"):
