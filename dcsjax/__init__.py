@@ -8,6 +8,7 @@ as Sugeno rules and builds one from rules; :mod:`dcsjax.topology` checks the lea
 """
 
 from dcsjax import fuzzy, network, probes, topology
+from dcsjax.batching import broadcast, stack
 from dcsjax.fuzzy import FuzzyRule, RuleTable, export_rules, rules_to_network
 from dcsjax.network import (
     DCSConfig,
@@ -45,6 +46,7 @@ __all__ = [
     "VQParams",
     "VQState",
     "VectorQuantizer",
+    "broadcast",
     "export_rules",
     "forward",
     "from_prototypes",
@@ -60,5 +62,6 @@ __all__ = [
     "probes",
     "readout",
     "rules_to_network",
+    "stack",
     "topology",
 ]

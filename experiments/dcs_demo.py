@@ -94,7 +94,7 @@ def _demo(args, out: Path) -> dict:
     import jax
     import jax.numpy as jnp
 
-    from dcsjax import fuzzy, probes, topology
+    from dcsjax import broadcast, fuzzy, probes, topology
 
     res: dict = {}
     # ---- 1. supervised regression of the bump function -------------------------------------
@@ -139,9 +139,8 @@ def _demo(args, out: Path) -> dict:
     lrs = [0.02, 0.05, 0.1, 0.2, 0.5, 1.0]
     log(f"[2/3] {len(lrs)} networks with learning rates {lrs} in one vmapped program")
     lrs = np.asarray(lrs, np.float32)
-    batch = jax.tree.map(lambda v: jnp.broadcast_to(v, (len(lrs),) + v.shape), grow)
-    batch = batch.replace(learning_rate=jnp.asarray(lrs))
-    init = jax.tree.map(lambda v: jnp.broadcast_to(v, (len(lrs),) + v.shape), learner.init())
+    batch = broadcast(grow, len(lrs)).replace(learning_rate=jnp.asarray(lrs))
+    init = broadcast(learner.init(), len(lrs))
     vfit = jax.jit(jax.vmap(learner.fit, in_axes=(0, None, None, 0)))
     n_b = min(args.samples, 20_000)
     t0 = time.perf_counter()

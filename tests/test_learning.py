@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dcsjax import probes, topology
+from dcsjax import broadcast, probes, topology
 
 T = 60_000
 
@@ -43,10 +43,9 @@ def test_supervised_vmapped_learning_rates():
     its own unbatched run, and the error falls for every rate."""
     learner, grow, _ = probes.supervised_probe_setup(n_max=24)
     lrs = jnp.array([0.05, 0.2, 0.6])
-    batch = jax.tree.map(lambda v: jnp.broadcast_to(v, (3,) + v.shape), grow)
-    batch = batch.replace(learning_rate=lrs)
+    batch = broadcast(grow, 3).replace(learning_rate=lrs)
     xs, ys = _bump_data(3, n=6000)
-    init = jax.tree.map(lambda v: jnp.broadcast_to(v, (3,) + v.shape), learner.init())
+    init = broadcast(learner.init(), 3)
     fit = jax.jit(jax.vmap(learner.fit, in_axes=(0, None, None, 0)))
     states, errs = fit(init, xs, ys, batch)
     for i, lr in enumerate(np.asarray(lrs)):

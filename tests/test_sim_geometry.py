@@ -19,8 +19,7 @@ def big_room_with(*parts, start=(0.0, 0.0, 0.0)):
 
 def one_sonar_params(world, mount, sonar="realistic", **kw):
     cfg = sim.SimConfig(n_sonars=1)
-    p = sim.make_params(world, sonar=sonar, config=cfg, mounts=[mount], trigger_mask=[True],
-                        **kw)
+    p = sim.make_params(world, sonar=sonar, config=cfg, mounts=[mount], trigger_mask=[True], **kw)
     return p
 
 
@@ -82,14 +81,19 @@ def test_thin_post_inside_vs_outside_cone(angle_deg, inside):
         assert d > 20.0  # only the far room walls
     # an idealized beam misses the post in every case
     assert dist(one_sonar_params(w, [0.0, 0.0, 0.0], sonar="ideal"), (0, 0, 0)) == (
-        pytest.approx(30.0, abs=1e-4))
+        pytest.approx(30.0, abs=1e-4)
+    )
 
 
 def test_readings_clip_timeout_and_noise():
     w = big_room_with(np.array([[[1.0, -1.0], [1.0, 1.0]], [[-0.1, -0.3], [-0.1, 0.3]]]))
     cfg = sim.SimConfig(n_sonars=3)
-    p = sim.make_params(w, config=cfg, mounts=[[0, 0, 0], [0, 0, math.pi], [0, 0, math.pi / 2]],
-                        trigger_mask=[True, False, False])
+    p = sim.make_params(
+        w,
+        config=cfg,
+        mounts=[[0, 0, 0], [0, 0, math.pi], [0, 0, math.pi / 2]],
+        trigger_mask=[True, False, False],
+    )
     true = sim.sonar_distances(jnp.zeros(3), p)
     np.testing.assert_allclose(np.asarray(true)[:2], [1.0, 0.1], atol=1e-6)
     keys = jax.random.split(jax.random.key(0), 4000)
@@ -98,8 +102,9 @@ def test_readings_clip_timeout_and_noise():
     assert abs(r[:, 0].mean() - 1.0) < 0.004 and abs(r[:, 0].std() - 0.05) < 0.004
     assert np.all(r[:, 1] == np.float32(0.2))  # closer than x_min -> x_min
     assert np.all(r[:, 2] == np.float32(2.0))  # nothing within 2 m -> time-out
-    ideal = sim.make_params(w, sonar="ideal", config=cfg, mounts=np.asarray(p.mounts),
-                            trigger_mask=[True, False, False])
+    ideal = sim.make_params(
+        w, sonar="ideal", config=cfg, mounts=np.asarray(p.mounts), trigger_mask=[True, False, False]
+    )
     ri = np.asarray(sim.sonar_readings(keys[0], sim.sonar_distances(jnp.zeros(3), ideal), ideal))
     np.testing.assert_allclose(ri, [1.0, 0.2, 2.0], atol=1e-6)
 
@@ -127,9 +132,15 @@ def test_wedge_minimum_matches_dense_ray_fan_on_random_worlds():
         pts = rng.uniform(0.3, 9.7, (40, 2))
         angs = rng.uniform(-np.pi, np.pi, 40)
         half = math.radians(10.0)
-        ours = np.asarray(wedge(jnp.asarray(pts, jnp.float32), jnp.asarray(angs, jnp.float32),
-                                half, jnp.asarray(segs[:, 0], jnp.float32),
-                                jnp.asarray(segs[:, 1], jnp.float32))).min(axis=1)
+        ours = np.asarray(
+            wedge(
+                jnp.asarray(pts, jnp.float32),
+                jnp.asarray(angs, jnp.float32),
+                half,
+                jnp.asarray(segs[:, 0], jnp.float32),
+                jnp.asarray(segs[:, 1], jnp.float32),
+            )
+        ).min(axis=1)
         for i in range(len(pts)):
             ref = fan_min(pts[i], angs[i], half, segs)
             # the exact minimum can only be below a sampled one, and by little
@@ -144,24 +155,34 @@ def test_footprint_contact_hand_cases():
     z = jnp.float32(0.0)
 
     def clear(pose, a, b, r=z, hx=hl, hy=hw):
-        return float(g.footprint_clearance(jnp.asarray(pose, jnp.float32), hx, hy, r,
-                                           jnp.asarray(a, jnp.float32),
-                                           jnp.asarray(b, jnp.float32)))
+        return float(
+            g.footprint_clearance(
+                jnp.asarray(pose, jnp.float32),
+                hx,
+                hy,
+                r,
+                jnp.asarray(a, jnp.float32),
+                jnp.asarray(b, jnp.float32),
+            )
+        )
 
     assert clear((0, 0, 0), (0.38, -1), (0.38, 1)) == pytest.approx(0.005, abs=1e-6)
     assert clear((0, 0, 0), (0.37, -1), (0.37, 1)) <= 0.0
     # rotated by 45 deg the corner reaches 0.375 * sqrt(2) = 0.5303
     assert clear((0, 0, math.pi / 4), (0.52, -1), (0.52, 1)) <= 0.0
-    assert clear((0, 0, math.pi / 4), (0.54, -1), (0.54, 1)) == pytest.approx(0.54 - 0.5303,
-                                                                              abs=1e-4)
+    assert clear((0, 0, math.pi / 4), (0.54, -1), (0.54, 1)) == pytest.approx(
+        0.54 - 0.5303, abs=1e-4
+    )
     # a short segment entirely inside the footprint is a contact
     assert clear((0, 0, 0), (-0.1, 0.0), (0.1, 0.05)) <= 0.0
     # a corner near a diagonal segment: distance from (0.375, 0.375) to line x + y = 1
     assert clear((0, 0, 0), (1.0, 0.0), (0.0, 1.0)) == pytest.approx(
-        (1 - 0.75) / math.sqrt(2), abs=1e-6)
+        (1 - 0.75) / math.sqrt(2), abs=1e-6
+    )
     # translated robot
     assert clear((5.0, 2.0, 0), (5.5, 1), (5.5, 3)) == pytest.approx(0.125, abs=1e-6)
     # circular footprint of radius 0.375 (zero half sizes)
     assert clear((0, 0, 1.0), (0.37, -1), (0.37, 1), r=jnp.float32(0.375), hx=z, hy=z) <= 0.0
     assert clear((0, 0, 1.0), (0.3, 0.3), (0.5, 0.5), r=jnp.float32(0.375), hx=z, hy=z) == (
-        pytest.approx(math.hypot(0.3, 0.3) - 0.375, abs=1e-6))
+        pytest.approx(math.hypot(0.3, 0.3) - 0.375, abs=1e-6)
+    )
