@@ -56,7 +56,8 @@ class SimConfig:
     # [decision] orientation behaviour: heading candidates every 360/orient_bins degrees, and
     # the back-up distances (m, >0 backwards, <0 forwards) tried in this order
     orient_bins: int = 24
-    orient_backups: tuple[float, ...] = (0.0, 0.15, 0.3, 0.45, 0.6, -0.15, -0.3)
+    orient_backups: tuple[float, ...] = (0.0, 0.15, 0.3, 0.45, 0.6, -0.15, -0.3, 0.9, -0.6,
+                                         -0.9)
     # run the orientation behaviour inside `step` (lax.cond); `batch_step` runs it in a
     # separate, compacted pass instead
     orient_in_step: bool = True

@@ -50,15 +50,16 @@ def test_velocity_and_acceleration_limits():
     env = sim.LabmateEnv()
     p = env.default_params(open_world())
     s = state_at(env, p, (0.0, 0.0, 0.0))
+    step = jax.jit(env.step)
     # from rest, command beyond the limits: v ramps by acc_v*dt = 0.1 m/s per step, omega by 0.3
-    _, s1, _, _, info = env.step(jax.random.key(0), s, jnp.array([3.0, -5.0]), p)
+    _, s1, _, _, info = step(jax.random.key(0), s, jnp.array([3.0, -5.0]), p)
     np.testing.assert_allclose(np.asarray(s1.vel), [0.1, -0.3], atol=1e-6)
     # sub-steps of h = 0.025 s at 0.025, 0.05, 0.075, 0.1 m/s
     assert float(info["distance"]) == pytest.approx(0.025 * (0.025 + 0.05 + 0.075 + 0.1), rel=1e-5)
     for i in range(30):
-        _, s1, _, _, _ = env.step(jax.random.key(i), s1, jnp.array([3.0, -5.0]), p)
+        _, s1, _, _, _ = step(jax.random.key(i), s1, jnp.array([3.0, -5.0]), p)
     np.testing.assert_allclose(np.asarray(s1.vel), [0.5, -1.0], atol=1e-6)  # v_max, omega_max
-    _, s2, _, _, _ = env.step(jax.random.key(0), s1, jnp.array([-1.0, 0.0]), p)
+    _, s2, _, _, _ = step(jax.random.key(0), s1, jnp.array([-1.0, 0.0]), p)
     assert float(s2.vel[0]) == pytest.approx(0.4, abs=1e-6)  # v_min = 0, decelerating
 
 
@@ -93,9 +94,10 @@ def test_bumper_contact_while_turning_near_wall():
     env = sim.LabmateEnv(sim.SimConfig(orient_in_step=False))
     p = env.default_params(open_world(wall), trigger_dist=0.0)
     s = state_at(env, p, (0.0, 0.0, 0.0), vel=(0.0, 1.0))
+    step = jax.jit(env.step)
     hit = False
     for i in range(20):
-        _, s, _, done, info = env.step(jax.random.key(i), s, jnp.array([0.0, 1.0]), p)
+        _, s, _, done, info = step(jax.random.key(i), s, jnp.array([0.0, 1.0]), p)
         assert float(sim.clearance(s.pose, p)) > 0.0
         if bool(done):
             hit = bool(info["bumper"])
@@ -110,8 +112,9 @@ def test_sonar_trigger_ends_trial_before_contact():
     env = sim.LabmateEnv(sim.SimConfig(orient_in_step=False))
     p = env.default_params(open_world(wall))
     s = state_at(env, p, (0.0, 0.0, 0.0), vel=(0.5, 0.0))
+    step = jax.jit(env.step)
     for i in range(200):
-        _, s, _, done, info = env.step(jax.random.key(i), s, jnp.array([0.5, 0.0]), p)
+        _, s, _, done, info = step(jax.random.key(i), s, jnp.array([0.5, 0.0]), p)
         if bool(done):
             break
     assert bool(info["sonar_trigger"]) and not bool(info["bumper"])
@@ -124,8 +127,9 @@ def test_timeout_after_max_trial_steps_rotates_in_place():
     env = sim.LabmateEnv(sim.SimConfig(max_trial_steps=5))
     p = env.default_params(open_world())
     obs, s = env.reset(jax.random.key(1), p)
+    step = jax.jit(env.step)
     for i in range(5):
-        obs, s, _, done, info = env.step(jax.random.key(10 + i), s, jnp.array([0.0, 0.0]), p)
+        obs, s, _, done, info = step(jax.random.key(10 + i), s, jnp.array([0.0, 0.0]), p)
         assert bool(done) == (i == 4)
     assert bool(info["timeout"]) and not bool(info["collision"])
     assert int(info["trial_steps"]) == 5 and int(s.t) == 0
@@ -140,6 +144,7 @@ def test_jit_and_vmap_equal_single_calls():
     obs_b, st_b = jax.vmap(env.reset, in_axes=(0, None))(keys, p)
     acts = jnp.stack([jnp.linspace(0.1, 0.5, 6), jnp.linspace(-0.8, 0.8, 6)], axis=1)
     step_b = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    step1 = jax.jit(env.step)
     singles = []
     for i in range(6):
         o, s = env.reset(keys[i], p)
@@ -148,7 +153,9 @@ def test_jit_and_vmap_equal_single_calls():
         ks = jax.random.split(jax.random.key(100 + t), 6)
         obs_b, st_b, _, done_b, info_b = step_b(ks, st_b, acts, p)
         for i in range(6):
-            o, s, _, d, info = env.step(ks[i], singles[i][1], acts[i], p)  # un-jitted
+            # the first step un-jitted (op by op), the rest jit-compiled single calls
+            fn = env.step if t == 0 and i == 0 else step1
+            o, s, _, d, info = fn(ks[i], singles[i][1], acts[i], p)
             singles[i] = (o, s)
             np.testing.assert_allclose(np.asarray(o), np.asarray(obs_b[i]), atol=1e-4)
             np.testing.assert_allclose(np.asarray(s.pose), np.asarray(st_b.pose[i]), atol=1e-4)

@@ -1,0 +1,110 @@
+"""The orientation behaviour: always collision-free, facing free space, via a feasible path."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import sim
+
+# compiled once for all worlds (params are arguments, not closed over)
+_orient = jax.jit(jax.vmap(sim.orient_pose, in_axes=(0, 0, None, None, None)), static_argnums=4)
+_clear = jax.jit(jax.vmap(sim.clearance, in_axes=(0, None)))
+_sonar = jax.jit(jax.vmap(sim.sonar_distances, in_axes=(0, None)))
+
+
+def random_free_poses(params, n, seed, min_clear=0.0):
+    """Random collision-free poses (rejection sampling in the room)."""
+    rng = np.random.default_rng(seed)
+    cand = jnp.asarray(np.c_[rng.uniform(0.2, 9.8, (6 * n, 2)), rng.uniform(-np.pi, np.pi, 6 * n)],
+                       jnp.float32)
+    c = np.asarray(_clear(cand, params))
+    return cand[c > min_clear][:n]
+
+
+def path_poses(start, new):
+    """Re-derive the executed motion (straight back-up along the heading, then a turn on the
+    spot) as finely sampled poses; also check that the move was along the heading."""
+    start, new = np.asarray(start, np.float64), np.asarray(new, np.float64)
+    u = np.array([math.cos(start[2]), math.sin(start[2])])
+    back = float(np.dot(start[:2] - new[:2], u))
+    np.testing.assert_allclose(start[:2] - back * u, new[:2], atol=1e-4)
+    poses = [np.r_[start[:2] - f * back * u, start[2]] for f in np.linspace(0, 1, 12)]
+    turn = (new[2] - start[2] + np.pi) % (2 * np.pi) - np.pi
+    poses += [np.r_[new[:2], start[2] + f * turn] for f in np.linspace(0, 1, 24)]
+    return np.array(poses)
+
+
+def check_paths(params, starts, news):
+    """No contact anywhere along any executed path; returns final clearances and sonars."""
+    paths = np.stack([path_poses(a, b) for a, b in zip(np.asarray(starts), np.asarray(news))])
+    flat = jnp.asarray(paths.reshape(-1, 3), jnp.float32)
+    cl = np.asarray(_clear(flat, params))
+    cl = cl.reshape(paths.shape[:2])
+    assert np.all(cl > 0.0), cl.min()
+    d = np.asarray(_sonar(jnp.asarray(news, jnp.float32), params))
+    return cl[:, -1], d[:, :4]
+
+
+def test_orientation_after_collisions_on_many_random_starts():
+    cfg = sim.SimConfig()
+    for world, seed in ((sim.training_world(), 0), (sim.test_world(), 1),
+                        (sim.random_world(7), 2)):
+        p = sim.make_params(world)
+        poses = random_free_poses(p, 150, seed)
+        keys = jax.random.split(jax.random.key(seed), len(poses))
+        new, ok, backup, turn = _orient(keys, poses, jnp.array(True), p, cfg)
+        ok = np.asarray(ok)
+        # a robot flush against a long wall or wedged in a corner can have no feasible move;
+        # then it stays (and reports ok=False, a trapped robot) - rare on random free starts
+        assert ok.mean() >= 0.98, ok.mean()
+        end_clear, d = check_paths(p, poses, new)
+        margin = float(p.orient_margin)
+        assert np.all(end_clear[ok] >= margin - 1e-4)
+        assert np.all(d[ok] >= float(p.trigger_dist) + margin - 1e-4)
+        # no feasible motion: it stays where it was (collision-free)
+        np.testing.assert_allclose(np.asarray(new)[~ok], np.asarray(poses)[~ok], atol=1e-6)
+        # "facing free space": most reorientations see >= free_dist on all front sonars
+        assert np.mean(np.all(d[ok] >= float(p.free_dist), axis=1)) > 0.8
+
+
+def test_orientation_after_real_collisions_is_not_retriggered():
+    """Drive into walls with a reckless policy; after each collision the next step with the
+    robot standing still must not re-trigger (the trigger and the behaviour agree)."""
+    env = sim.LabmateEnv()
+    p = env.default_params(sim.test_world())
+    n = 64
+    keys = jax.random.split(jax.random.key(0), n)
+    _, st = jax.vmap(env.reset, in_axes=(0, None))(keys, p)
+    vstep = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    acts = jnp.stack([jnp.full(n, 0.5), jnp.linspace(-0.4, 0.4, n)], axis=1)
+    n_coll = 0
+    for t in range(80):
+        ks = jax.random.split(jax.random.key(10 + t), n)
+        _, st, _, done, info = vstep(ks, st, acts, p)
+        coll = np.asarray(info["collision"])
+        n_coll += coll.sum()
+        if coll.any():
+            ok = np.asarray(info["orient_ok"])[coll]
+            assert ok.mean() > 0.9
+            ks2 = jax.random.split(jax.random.key(999 + t), n)
+            _, _, _, _, i2 = vstep(ks2, st, jnp.zeros((n, 2)), p)
+            assert not np.any(np.asarray(i2["collision"])[coll & np.asarray(info["orient_ok"])])
+            # after orientation the robot stands, with fresh readings, in a new trial
+            assert np.all(np.asarray(st.t)[coll] == 0)
+            assert np.all(np.asarray(st.vel)[coll] == 0)
+    assert n_coll >= 24
+
+
+def test_timeout_rotation_is_uniform_and_collision_free():
+    cfg = sim.SimConfig()
+    p = sim.make_params()
+    poses = random_free_poses(p, 200, 5, min_clear=0.3)
+    keys = jax.random.split(jax.random.key(5), len(poses))
+    new, ok, backup, turn = _orient(keys, poses, jnp.array(False), p, cfg)
+    check_paths(p, poses, new)
+    tt = np.asarray(turn)[np.asarray(ok)]
+    assert len(tt) > 150
+    # roughly uniform on (-pi, pi): mean ~ 0, |turn| covers the whole range
+    assert abs(tt.mean()) < 0.4 and np.abs(tt).max() > 2.8 and np.abs(tt).min() < 0.3
