@@ -1,0 +1,347 @@
+"""REINFORCE controller and adaptive critic integrated in one DCS (paper §3, DESIGN §4).
+
+Each unit ``j`` of the network carries a prototypical action ``μ_j``, a certainty ``σ_j`` and
+a value ``V_j`` (output leaves ``mu``, ``sigma``, ``value``). For a stimulus ``s``:
+
+* activations ``a`` (eq. 8) over the bmu's neighbourhood;
+* ``μ = Σ a_j μ_j``, ``σ = Σ a_j σ_j``, ``V = Σ a_j V_j`` (eq. 9);
+* the action is drawn ``u ~ N(μ, diag σ²)`` (eq. 10); clipping to the actuator limits is the
+  environment's business (execution only).
+
+Learning, at time ``t`` (with the **time alignment** made explicit): the reinforcement
+``r(t)`` that arrives together with ``s_t`` judges the action ``u_{t−1}`` taken at ``s_{t−1}``.
+
+* TD error ``δ(t) = r(t) − b(t)`` with ``b(t) = V(s_{t−1}) − γ V(s_t)``, i.e.
+  ``δ = r(t) + γ V(s_t) − V(s_{t−1})``; ``V(s_t) = 0`` when ``s_t`` is terminal (a collision).
+  A trial cut by the time limit is not terminal: it bootstraps on ``V(s_t)``.
+* Critic, TD(λ) with eligibility traces (eq. 11): ``ΔV_j = β·δ(t)·e_j(t−1)``,
+  ``e_j(t−1) = Σ_{τ≤t−1} (γλ)^{t−1−τ} a_j(τ)`` kept recursively; λ = 1 is the paper's TD(1).
+  The trace runs up to ``s_{t−1}``, the state whose value ``δ(t)`` corrects **[decision]**.
+* Actor, REINFORCE (eqs. 12–14), with ``u, μ, σ, a`` those of step ``t−1``:
+  ``Δμ_ij = β_μ·δ·(u_i − μ_i)/σ_i²·a_j``, ``Δσ_ij = β_σ·δ·((u_i − μ_i)² − σ_i²)/σ_i³·a_j``.
+  The paper prints ``β_μ`` in both; we use a separate ``β_σ`` and keep ``σ_j ≥ σ_min > 0``
+  **[decision]**. The eligibilities are exactly ``∂ ln g(u; μ, σ)/∂μ_ij`` and ``∂/∂σ_ij``
+  (tested against ``jax.grad``).
+* All three go through one ``optax`` transformation (SGD by default) as gradients of the
+  negated objective; each leaf's update is scaled by its traced rate (β, β_μ, β_σ).
+* Resource of the unit that was bmu at ``s_{t−1}`` += ``δ²`` (the squared TD error, §3.2);
+  Hebbian (eq. 4) and error-modulated Kohonen (eq. 15) at ``s_t``; error-driven insertion every
+  ``insert_interval`` steps and distance-driven insertion at ``s_t`` (outputs continuous), up to
+  ``n_max`` units.
+* Divergence: non-finite values, ``|V_j|`` above ``value_bound`` or ``σ_j`` above ``sigma_max``
+  flag the agent as diverged (with the step it happened); its updates stop. Under ``vmap`` other
+  agents are unaffected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from dcsjax import network as net
+from dcsjax.fuzzy import FuzzyRule, rules_to_network
+from dcsjax.validation import ConfigError, check_choice, check_int, check_keys, check_real
+
+LEAVES = ("mu", "sigma", "value")
+
+
+@chex.dataclass(frozen=True)
+class ReinforceParams:
+    """Traced hyper-parameters of the controller (names after the paper's symbols).
+
+    Fields: ``dcs`` (:class:`~dcsjax.network.DCSParams`), ``beta`` (critic rate, eq. 11),
+    ``beta_mu`` / ``beta_sigma`` (actor rates, eq. 14), ``gamma`` (discount, [0, 1]),
+    ``lambda_`` (trace decay, [0, 1]; 1 = TD(1) as in the paper), ``sigma_min`` (> 0, floor of
+    every ``σ_j``), ``sigma_max`` (divergence bound on ``σ_j``), ``value_bound`` (divergence
+    bound on ``|V_j|``), ``insert_interval`` (>= 1 steps between error-driven insertions).
+    """
+
+    dcs: net.DCSParams
+    beta: Any = 0.05
+    beta_mu: Any = 2e-3
+    beta_sigma: Any = 2e-4
+    gamma: Any = 0.9
+    lambda_: Any = 1.0
+    sigma_min: Any = 0.02
+    sigma_max: Any = 10.0
+    value_bound: Any = 1e4
+    insert_interval: Any = 100.0
+
+    _RANGES = {
+        "beta": (0.0, None, False, False),
+        "beta_mu": (0.0, None, False, False),
+        "beta_sigma": (0.0, None, False, False),
+        "gamma": (0.0, 1.0, False, False),
+        "lambda_": (0.0, 1.0, False, False),
+        "sigma_min": (0.0, None, True, False),
+        "sigma_max": (0.0, None, True, False),
+        "value_bound": (0.0, None, True, False),
+        "insert_interval": (1.0, None, False, False),
+    }
+
+    @classmethod
+    def create(cls, dcs: net.DCSParams | None = None, **values) -> ReinforceParams:
+        """Validate (outside jit) and convert to float32 arrays."""
+        names = [f.name for f in dataclasses.fields(cls) if f.name != "dcs"]
+        check_keys("ReinforceParams", values.keys(), names)
+        obj = cls(dcs=net.DCSParams.create() if dcs is None else dcs.validate(), **values)
+        return obj.validate_and_convert()
+
+    def validate_and_convert(self) -> ReinforceParams:
+        self.dcs.validate()
+        for name, (lo, hi, lo_open, hi_open) in self._RANGES.items():
+            check_real(
+                f"ReinforceParams.{name}",
+                getattr(self, name),
+                lo=lo,
+                hi=hi,
+                lo_open=lo_open,
+                hi_open=hi_open,
+            )
+        if np.any(np.asarray(self.sigma_max) <= np.asarray(self.sigma_min)):
+            raise ConfigError("ReinforceParams.sigma_max must be > sigma_min")
+        return jax.tree.map(lambda v: jnp.asarray(v, jnp.float32), self)
+
+
+@chex.dataclass(frozen=True)
+class AgentState:
+    """Everything one agent carries between steps.
+
+    ``prev_*`` describe step ``t−1`` (activations, action, μ, σ, value, bmu) and are used when
+    ``prev_valid`` (a previous action exists in this trial). ``trace`` is ``e(t−1)``.
+    """
+
+    net: net.DCSState
+    opt_state: Any
+    trace: jax.Array
+    prev_act: jax.Array
+    prev_u: jax.Array
+    prev_mu: jax.Array
+    prev_sigma: jax.Array
+    prev_value: jax.Array
+    prev_bmu: jax.Array
+    prev_valid: jax.Array
+    step: jax.Array
+    diverged: jax.Array
+    diverged_at: jax.Array  # step at which divergence was flagged, -1 if never
+
+
+class StepInfo(NamedTuple):
+    td_error: jax.Array  # δ(t) (0 when there was no previous action)
+    value: jax.Array  # V(s_t) as computed before the update
+    mu: jax.Array
+    sigma: jax.Array
+    inserted: jax.Array  # a unit was inserted this step
+    units: jax.Array
+
+
+def eligibilities(u, mu, sigma, act):
+    """Characteristic eligibilities of eq. (13): ``(u−μ)/σ²·a_j`` and
+    ``((u−μ)² − σ²)/σ³·a_j`` as ``[N, A]`` arrays."""
+    z = u - mu
+    e_mu = (z / sigma**2)[None, :] * act[:, None]
+    e_sigma = ((z**2 - sigma**2) / sigma**3)[None, :] * act[:, None]
+    return e_mu, e_sigma
+
+
+def prior_rule(
+    dim: int, free_reading: float, v0: float, sigma_v0: float, sigma_w0: float
+) -> FuzzyRule:
+    """The paper's single initial rule (eq. 16): all sensors read free space → drive forward at
+    ``v0`` without turning, with small certainties. The paper writes "≈ 5000" but uses a 2 m
+    sonar timeout; the center is the configured free-space reading **[decision]**."""
+    return FuzzyRule(
+        antecedent=[float(free_reading)] * dim,
+        consequent={"mu": [v0, 0.0], "sigma": [sigma_v0, sigma_w0], "value": 0.0},
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class ReinforceDCS:
+    """The integrated controller (static part).
+
+    Args:
+      n_max: capacity (rules), default 100 as in the paper.
+      obs_dim: stimulus dimension (8 sonars for the Labmate).
+      action_dim: action dimension (2: forward velocity and turn rate).
+      optimizer: ``optax`` transformation for the output updates (default ``optax.sgd(1.0)``;
+        the applied update is scaled by β, β_μ, β_σ per leaf).
+      kohonen: ``"modulated"`` (default, eq. 15 as the paper) or ``"plain"``.
+    """
+
+    n_max: int = 100
+    obs_dim: int = 8
+    action_dim: int = 2
+    optimizer: Any = None
+    kohonen: str = "modulated"
+
+    def __post_init__(self):
+        check_int("ReinforceDCS.n_max", self.n_max, lo=1, hi=100_000)
+        check_int("ReinforceDCS.obs_dim", self.obs_dim, lo=1, hi=100_000)
+        check_int("ReinforceDCS.action_dim", self.action_dim, lo=1, hi=1000)
+        check_choice("ReinforceDCS.kohonen", self.kohonen, net.KOHONEN_MODES)
+        if self.optimizer is None:
+            object.__setattr__(self, "optimizer", optax.sgd(1.0))
+
+    @property
+    def config(self) -> net.DCSConfig:
+        a = self.action_dim
+        return net.DCSConfig(
+            n_max=self.n_max, dim=self.obs_dim, outputs={"mu": a, "sigma": a, "value": ()}
+        )
+
+    # ---- construction --------------------------------------------------------------------
+
+    def init(self, rules=None, state: net.DCSState | None = None) -> AgentState:
+        """A fresh agent from fuzzy ``rules`` (a list of :class:`FuzzyRule`, records or a
+        :class:`RuleTable`; prior knowledge, e.g. :func:`prior_rule`), from a network
+        ``state``, or empty."""
+        if rules is not None and state is not None:
+            raise ConfigError("ReinforceDCS.init: give rules or state, not both")
+        if rules is not None:
+            state = rules_to_network(self.config, rules, connect="all")
+        if state is None:
+            state = net.init(self.config)
+        n, a = self.n_max, self.action_dim
+        zeros_a = jnp.zeros((a,), jnp.float32)
+        return AgentState(
+            net=state,
+            opt_state=self.optimizer.init(state.outputs),
+            trace=jnp.zeros((n,), jnp.float32),
+            prev_act=jnp.zeros((n,), jnp.float32),
+            prev_u=zeros_a,
+            prev_mu=zeros_a,
+            prev_sigma=jnp.ones((a,), jnp.float32),
+            prev_value=jnp.zeros((), jnp.float32),
+            prev_bmu=jnp.zeros((), jnp.int32),
+            prev_valid=jnp.zeros((), bool),
+            step=jnp.zeros((), jnp.int32),
+            diverged=jnp.zeros((), bool),
+            diverged_at=jnp.full((), -1, jnp.int32),
+        )
+
+    # ---- forward --------------------------------------------------------------------------
+
+    def policy(self, state: AgentState, obs: jax.Array, params: ReinforceParams):
+        """``(μ, σ, V, forward)`` at ``obs`` (eqs. 8, 9); σ floored at ``sigma_min``."""
+        fwd = net.forward(state.net, obs, params.dcs)
+        out = net.readout(state.net, fwd.act)
+        sigma = jnp.maximum(out["sigma"], params.sigma_min)
+        return out["mu"], sigma, out["value"], fwd
+
+    # ---- one step --------------------------------------------------------------------------
+
+    def step(
+        self,
+        key: jax.Array,
+        state: AgentState,
+        obs: jax.Array,
+        reward: jax.Array,
+        done: jax.Array,
+        terminal: jax.Array,
+        params: ReinforceParams,
+        learn: bool | jax.Array = True,
+    ) -> tuple[AgentState, jax.Array, StepInfo]:
+        """Observe ``s_t`` and ``r(t)``, learn from ``δ(t)``, and draw ``u_t``.
+
+        Args:
+          obs: ``s_t``.
+          reward: ``r(t)``, the reinforcement for the previous action (ignored when there was
+            none in this trial).
+          done: ``s_t`` ends the trial (collision or time limit): no action from it is learned
+            from; the next call starts a new trial.
+          terminal: ``s_t`` is terminal (collision): ``V(s_t) = 0`` in the TD error.
+          learn: ``False`` freezes every update (evaluation).
+
+        Returns the new state, the action ``u_t`` (unclipped) and a :class:`StepInfo`.
+        """
+        p = params
+        obs = jnp.asarray(obs, jnp.float32)
+        mu, sigma, value, fwd = self.policy(state, obs, p)
+        n0 = state.net
+        ok = jnp.logical_and(learn, ~state.diverged)
+        has_prev = state.prev_valid
+
+        # ---- critic and actor from δ(t) (eqs. 11–14), judging step t−1 ----
+        v_next = jnp.where(terminal, 0.0, value)
+        delta = jnp.where(has_prev, reward + p.gamma * v_next - state.prev_value, 0.0)
+        e_mu, e_sigma = eligibilities(state.prev_u, state.prev_mu, state.prev_sigma, state.prev_act)
+        # optax minimizes: hand it the negated ascent directions of the objective.
+        grads = {"mu": -delta * e_mu, "sigma": -delta * e_sigma, "value": -delta * state.trace}
+        upd, opt_state = self.optimizer.update(grads, state.opt_state, n0.outputs)
+        rates = {"mu": p.beta_mu, "sigma": p.beta_sigma, "value": p.beta}
+        mask = n0.active
+        outputs = {
+            k: n0.outputs[k] + rates[k] * upd[k] * (mask[:, None] if upd[k].ndim == 2 else mask)
+            for k in LEAVES
+        }
+        n1 = _floor_sigma(n0.replace(outputs=outputs), p.sigma_min)
+        # ---- resource (squared TD error) at the unit that was bmu at s_{t−1} ----
+        n1 = net.accumulate_resource(n1, state.prev_bmu, jnp.where(has_prev, delta**2, 0.0), p.dcs)
+        # ---- topology and centers at s_t ----
+        n1 = net.hebbian(n1, fwd, p.dcs)
+        n1 = net.kohonen(n1, obs, fwd, p.dcs, self.kohonen)
+        # ---- growth ----
+        interval = jnp.maximum(p.insert_interval, 1.0).astype(jnp.int32)
+        n1, ins_e = net.insert_error_driven(n1, p.dcs, do=(state.step % interval) == 0)
+        n1, ins_d = net.insert_distance_driven(n1, obs, fwd, p.dcs, do=~ins_e.inserted)
+        n1 = _floor_sigma(n1, p.sigma_min)
+
+        # ---- divergence check, freeze ----
+        bad = _diverged(n1, p)
+        newly = ok & bad
+        accept = ok & ~bad
+        new_net = jax.tree.map(lambda a, b: jnp.where(accept, a, b), n1, n0)
+        new_opt = jax.tree.map(lambda a, b: jnp.where(accept, a, b), opt_state, state.opt_state)
+
+        # ---- act: u_t ~ N(μ, σ²) (eq. 10) ----
+        u = mu + sigma * jax.random.normal(key, mu.shape)
+        gl = p.gamma * p.lambda_
+        trace = jnp.where(has_prev, gl * state.trace, 0.0) + fwd.act  # e(t)
+        cont = ~jnp.asarray(done, bool)
+        new = AgentState(
+            net=new_net,
+            opt_state=new_opt,
+            trace=jnp.where(cont, trace, 0.0),
+            prev_act=fwd.act,
+            prev_u=u,
+            prev_mu=mu,
+            prev_sigma=sigma,
+            prev_value=value,
+            prev_bmu=fwd.bmu,
+            prev_valid=cont,
+            step=state.step + 1,
+            diverged=state.diverged | newly,
+            diverged_at=jnp.where(newly, state.step, state.diverged_at),
+        )
+        info = StepInfo(
+            td_error=delta,
+            value=value,
+            mu=mu,
+            sigma=sigma,
+            inserted=accept & (ins_e.inserted | ins_d.inserted),
+            units=new_net.n_units,
+        )
+        return new, u, info
+
+
+def _floor_sigma(n: net.DCSState, sigma_min) -> net.DCSState:
+    """``σ_j ≥ σ_min`` on active units **[decision]**."""
+    sig = n.outputs["sigma"]
+    sig = jnp.where(n.active[:, None], jnp.maximum(sig, sigma_min), sig)
+    return n.replace(outputs={**n.outputs, "sigma": sig})
+
+
+def _diverged(n: net.DCSState, p: ReinforceParams) -> jax.Array:
+    floats = [x for x in jax.tree.leaves(n) if jnp.issubdtype(x.dtype, jnp.floating)]
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in floats]))
+    act = n.active
+    vmax = jnp.max(jnp.where(act, jnp.abs(n.outputs["value"]), 0.0))
+    smax = jnp.max(jnp.where(act[:, None], n.outputs["sigma"], 0.0))
+    return ~finite | (vmax > p.value_bound) | (smax > p.sigma_max)
