@@ -125,28 +125,33 @@ def box_segment_distance(hx, hy, a, b):
 
     Zero where they intersect. Exact: for disjoint convex sets the minimum is attained at a
     vertex of one of them, so it is the minimum over the box corners to the segment and the
-    segment end points to the box; intersection is a Liang-Barsky clip against the slabs.
-    ``hx = hy = 0`` gives the point-segment distance (a circular robot).
+    segment end points to the box; intersection is a separating-axis test (axes x, y and the
+    segment normal). ``hx = hy = 0`` gives the point-segment distance (a circular robot).
+    Written with squared distances and one square root (this is the simulator's inner loop).
     """
+    e = 0.5 * (b - a)
+    c = 0.5 * (a + b)
+    ex, ey = jnp.abs(e[..., 0]), jnp.abs(e[..., 1])
+    inter = (
+        (jnp.abs(c[..., 0]) <= hx + ex)
+        & (jnp.abs(c[..., 1]) <= hy + ey)
+        & (jnp.abs(cross2(e, c)) <= hx * ey + hy * ex)
+    )
     ab = b - a
-    lo = jnp.zeros(ab.shape[:-1], ab.dtype)
-    hi = jnp.ones(ab.shape[:-1], ab.dtype)
-    lo, hi = _clip_interval(lo, hi, hx - a[..., 0], -ab[..., 0])
-    lo, hi = _clip_interval(lo, hi, hx + a[..., 0], ab[..., 0])
-    lo, hi = _clip_interval(lo, hi, hy - a[..., 1], -ab[..., 1])
-    lo, hi = _clip_interval(lo, hi, hy + a[..., 1], ab[..., 1])
-    inter = lo <= hi
-    h = jnp.stack([hx, hy])
-    signs = ((1, 1), (1, -1), (-1, 1), (-1, -1))
-    corners = jnp.stack([h * jnp.array(sg, ab.dtype) for sg in signs])
-    corners = corners.reshape((4,) + (1,) * (a.ndim - 1) + (2,))
-    dmin = jnp.min(point_segment_distance(corners, a, b), axis=0)
-
-    def pbox(q):
-        return _norm(jnp.maximum(jnp.abs(q) - h, 0.0))
-
-    dmin = jnp.minimum(dmin, jnp.minimum(pbox(a), pbox(b)))
-    return jnp.where(inter, 0.0, dmin)
+    inv = 1.0 / jnp.maximum(dot2(ab, ab), _EPS)
+    ax, ay = a[..., 0], a[..., 1]
+    abx, aby = ab[..., 0], ab[..., 1]
+    d2 = jnp.inf
+    for sx, sy in ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)):
+        wx, wy = sx * hx - ax, sy * hy - ay
+        t = jnp.clip((wx * abx + wy * aby) * inv, 0.0, 1.0)
+        dx, dy = wx - t * abx, wy - t * aby
+        d2 = jnp.minimum(d2, dx * dx + dy * dy)
+    for q in (a, b):
+        qx = jnp.maximum(jnp.abs(q[..., 0]) - hx, 0.0)
+        qy = jnp.maximum(jnp.abs(q[..., 1]) - hy, 0.0)
+        d2 = jnp.minimum(d2, qx * qx + qy * qy)
+    return jnp.where(inter, 0.0, jnp.sqrt(d2))
 
 
 def footprint_clearance(pose, half_length, half_width, radius, a, b, offset=0.0):

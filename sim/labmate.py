@@ -61,7 +61,7 @@ class SimConfig:
     # run the orientation behaviour inside `step` (lax.cond); `batch_step` runs it in a
     # separate, compacted pass instead
     orient_in_step: bool = True
-    # rows of the compacted orientation pass in `batch_step` (None: batch // 8, at least 1)
+    # rows per compacted orientation pass in `batch_step` (None: max(4, batch // 32))
     orient_pass_size: int | None = None
 
     def __post_init__(self):
@@ -529,46 +529,39 @@ class LabmateEnv:
 
         Under ``vmap`` both branches of ``lax.cond`` run for every robot; here the (costly)
         orientation runs only for the robots whose trial ended: their indices are compacted
-        into a fixed-size buffer of ``orient_pass_size`` rows (all robots if more ended, and
-        nothing if none). The result equals ``vmap(step)`` with the same keys.
-        ``params_axis``: ``None`` (shared params) or a ``vmap`` in_axes prefix such as ``0``.
+        into fixed-size chunks of ``orient_pass_size`` rows (default ``max(4, batch // 32)``)
+        processed by a ``lax.while_loop`` until none is left (zero passes when no trial
+        ended). The result equals ``vmap(step)`` with the same keys.
+        ``params_axis``: ``None`` (shared params) or a ``vmap`` in_axes prefix (e.g. ``0``, or a
+        ``SimParams`` with ``world=0`` and ``None`` elsewhere for per-robot worlds).
         """
         n = keys.shape[0]
         core = jax.vmap(self.step_core, in_axes=(0, 0, 0, params_axis))
         term, reward, info, k_or = core(keys, states, actions, params)
         done = info["done"]
-        cap = self.config.orient_pass_size or max(1, n // 8)
-        cap = min(cap, n)
+        cap = min(self.config.orient_pass_size or max(4, n // 32), n)
         orient_c = functools.partial(orient, config=self.config)
+        if params_axis is None:
+            bparams, p_ax = params, None
+        else:
+            bparams = jax.vmap(lambda p: p, in_axes=(params_axis,), axis_size=n)(params)
+            p_ax = 0
         z = jnp.zeros(n, jnp.float32)
+        oinfo0 = {"orient_ok": jnp.ones(n, bool), "orient_backup": z, "orient_turn": z}
 
-        def none(_):
-            return term, {"orient_ok": jnp.ones(n, bool), "orient_backup": z, "orient_turn": z}
-
-        def full(_):
-            new, oi = jax.vmap(orient_c, in_axes=(0, 0, params_axis))(k_or, term, params)
-            sel = lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
-            base = none(None)
-            return jax.tree.map(sel, new, term), jax.tree.map(sel, oi, base[1])
-
-        def compact(_):
-            (idx,) = jnp.nonzero(done, size=cap, fill_value=n)
+        def body(carry):
+            st, oi, rem = carry
+            (idx,) = jnp.nonzero(rem, size=cap, fill_value=n)
             gi = jnp.minimum(idx, n - 1)
             take = lambda x: x[gi]  # noqa: E731
-            if params_axis is None:
-                sub_params, p_ax = params, None
-            else:
-                bp = jax.vmap(lambda p: p, in_axes=(params_axis,), axis_size=n)(params)
-                sub_params, p_ax = jax.tree.map(take, bp), 0
-            ov = jax.vmap(orient_c, in_axes=(0, 0, p_ax))
-            new, oi = ov(k_or[gi], jax.tree.map(take, term), sub_params)
+            sub_p = bparams if p_ax is None else jax.tree.map(take, bparams)
+            new, o = jax.vmap(orient_c, in_axes=(0, 0, p_ax))(
+                k_or[gi], jax.tree.map(take, term), sub_p)
             put = lambda full_, part: full_.at[idx].set(part, mode="drop")  # noqa: E731
-            base = none(None)
-            return jax.tree.map(put, term, new), jax.tree.map(put, base[1], oi)
+            return (jax.tree.map(put, st, new), jax.tree.map(put, oi, o),
+                    rem.at[idx].set(False, mode="drop"))
 
-        count = jnp.sum(done)
-        branch = jnp.where(count == 0, 0, jnp.where(count <= cap, 1, 2))
-        new, oinfo = jax.lax.switch(branch, [none, compact, full], None)
+        new, oinfo, _ = jax.lax.while_loop(lambda c: jnp.any(c[2]), body, (term, oinfo0, done))
         info = {**info, **oinfo}
         return new.readings, new, reward, done, info
 

@@ -1,8 +1,8 @@
 """A straightforward NumPy implementation of one simulated Labmate (reference and baseline).
 
-Same model as :mod:`sim.labmate` written as plain loops over sensors, sub-steps and candidate
-headings (vectorized over wall segments only), float64. Used by the tests as an independent
-re-implementation and by ``experiments/bench_sim.py`` as the NumPy baseline.
+Same model as :mod:`sim.labmate` written as plain Python loops over sensors, sub-steps, back-up
+candidates and headings, vectorized over wall segments only, in float64. Used by the tests as
+an independent re-implementation and by ``experiments/bench_sim.py`` as the NumPy baseline.
 """
 
 from __future__ import annotations
@@ -34,47 +34,41 @@ def ray_seg(p, ang, a, b):
     return np.where(hit, s, np.inf)
 
 
+def _clip(lo, hi, c0, c1):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = -c0 / c1
+    lo = np.where(c1 > 0, np.maximum(lo, root), lo)
+    hi = np.where(c1 < 0, np.minimum(hi, root), hi)
+    return lo, np.where((c1 == 0) & (c0 < 0), -1.0, hi)
+
+
 def wedge_seg(p, ang, half, a, b):
-    """Minimum distance from p to each segment's part inside the wedge (loop-free per segment)."""
-    out = np.full(a.shape[0], np.inf)
-    edges = [
-        (np.array([math.cos(ang + half), math.sin(ang + half)]), -1.0, "cross"),
-        (np.array([math.cos(ang - half), math.sin(ang - half)]), 1.0, "cross"),
-        (np.array([math.cos(ang), math.sin(ang)]), 1.0, "dot"),
-    ]
-    for i in range(a.shape[0]):
-        ab = b[i] - a[i]
-        w0 = a[i] - p
-        lo, hi = 0.0, 1.0
-        for e, sgn, kind in edges:
-            if kind == "cross":
-                c0 = sgn * (e[0] * w0[1] - e[1] * w0[0])
-                c1 = sgn * (e[0] * ab[1] - e[1] * ab[0])
-            else:
-                c0, c1 = e @ w0, e @ ab
-            if c1 > 0:
-                lo = max(lo, -c0 / c1)
-            elif c1 < 0:
-                hi = min(hi, -c0 / c1)
-            elif c0 < 0:
-                hi = -1.0
-        if lo <= hi:
-            t = min(max(-(w0 @ ab) / max(ab @ ab, 1e-12), lo), hi)
-            out[i] = np.linalg.norm(w0 + t * ab)
+    """Minimum distance from p to each segment's part inside the wedge (vectorized over
+    segments): clip the segment to the wedge's half-planes, then point-to-sub-segment."""
+    dl = np.array([math.cos(ang + half), math.sin(ang + half)])
+    dr = np.array([math.cos(ang - half), math.sin(ang - half)])
+    d = np.array([math.cos(ang), math.sin(ang)])
+    ab = b - a
+    w0 = a - p
+    lo, hi = np.zeros(len(a)), np.ones(len(a))
+    lo, hi = _clip(lo, hi, -_cross(dl, w0), -_cross(dl, ab))
+    lo, hi = _clip(lo, hi, _cross(dr, w0), _cross(dr, ab))
+    lo, hi = _clip(lo, hi, w0 @ d, ab @ d)
+    t = np.clip(-np.sum(w0 * ab, 1) / np.maximum(np.sum(ab * ab, 1), 1e-12), lo, hi)
+    dist = np.linalg.norm(w0 + t[:, None] * ab, axis=1)
+    out = np.where(lo <= hi, dist, np.inf)
     return np.minimum(out, ray_seg(p, ang, a, b))
 
 
 def box_seg(hx, hy, a, b):
+    """Box-segment distance; intersection by Liang-Barsky slab clipping (the JAX version uses
+    a separating-axis test, so the two are independent)."""
     ab = b - a
     lo = np.zeros(len(a))
     hi = np.ones(len(a))
     for c0, c1 in ((hx - a[:, 0], -ab[:, 0]), (hx + a[:, 0], ab[:, 0]),
                    (hy - a[:, 1], -ab[:, 1]), (hy + a[:, 1], ab[:, 1])):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            root = -c0 / c1
-        lo = np.where(c1 > 0, np.maximum(lo, root), lo)
-        hi = np.where(c1 < 0, np.minimum(hi, root), hi)
-        hi = np.where((c1 == 0) & (c0 < 0), -1.0, hi)
+        lo, hi = _clip(lo, hi, c0, c1)
     h = np.array([hx, hy])
     d = np.full(len(a), np.inf)
     for sx, sy in ((1, 1), (1, -1), (-1, 1), (-1, -1)):

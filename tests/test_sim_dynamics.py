@@ -190,7 +190,7 @@ def test_batch_step_equals_vmap_step_with_per_robot_worlds():
         np.testing.assert_allclose(np.asarray(st_a.pose), np.asarray(st_b.pose), atol=1e-5)
         np.testing.assert_array_equal(np.asarray(ia["orient_ok"]), np.asarray(ib["orient_ok"]))
         dones.append(int(np.sum(np.asarray(da))))
-    # the test exercised no-done steps, the compacted pass (<= 3) and the full fallback (> 3)
+    # the test exercised no-done steps, one compacted pass (<= 3) and several passes (> 3)
     assert 0 in dones and any(1 <= d <= 3 for d in dones) and any(d > 3 for d in dones)
 
 
