@@ -1,8 +1,8 @@
 """A straightforward NumPy implementation of one simulated Labmate (reference and baseline).
 
-Same model as :mod:`sim.labmate` written as plain Python loops over sensors, sub-steps, back-up
-candidates and headings, vectorized over wall segments only, in float64. Used by the tests as
-an independent re-implementation and by ``experiments/bench_sim.py`` as the NumPy baseline.
+Same model as :mod:`sim.labmate` written as plain Python loops over sub-steps, back-up
+candidates and headings, vectorized over wall segments (and sonars), in float64. Used by the
+tests as an independent re-implementation and by ``experiments/bench_sim.py`` as the NumPy baseline.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ def point_seg(p, a, b):
 
 
 def ray_seg(p, ang, a, b):
-    u = np.array([math.cos(ang), math.sin(ang)])
+    """Ray-cast distances; ``p [..., 2]`` and ``ang [...]`` broadcast against ``a, b [S, 2]``."""
+    u = np.stack([np.cos(ang), np.sin(ang)], -1)
     ab = b - a
     ap = a - p
     den = _cross(u, ab)
@@ -43,21 +44,24 @@ def _clip(lo, hi, c0, c1):
 
 
 def wedge_seg(p, ang, half, a, b):
-    """Minimum distance from p to each segment's part inside the wedge (vectorized over
-    segments): clip the segment to the wedge's half-planes, then point-to-sub-segment."""
-    dl = np.array([math.cos(ang + half), math.sin(ang + half)])
-    dr = np.array([math.cos(ang - half), math.sin(ang - half)])
-    d = np.array([math.cos(ang), math.sin(ang)])
+    """Minimum distance from apex ``p`` to each segment's part inside the wedge: clip the
+    segment to the wedge's half-planes, then point-to-sub-segment. ``p [..., 2]``,
+    ``ang [...]`` broadcast against the segments ``a, b [S, 2]`` (e.g. ``p[:, None]``)."""
+    ang = np.asarray(ang, np.float64)[..., None]
+    dl = np.concatenate([np.cos(ang + half), np.sin(ang + half)], -1)
+    dr = np.concatenate([np.cos(ang - half), np.sin(ang - half)], -1)
+    d = np.concatenate([np.cos(ang), np.sin(ang)], -1)
     ab = b - a
     w0 = a - p
-    lo, hi = np.zeros(len(a)), np.ones(len(a))
+    shape = np.broadcast_shapes(w0.shape[:-1], d.shape[:-1])
+    lo, hi = np.zeros(shape), np.ones(shape)
     lo, hi = _clip(lo, hi, -_cross(dl, w0), -_cross(dl, ab))
     lo, hi = _clip(lo, hi, _cross(dr, w0), _cross(dr, ab))
-    lo, hi = _clip(lo, hi, w0 @ d, ab @ d)
-    t = np.clip(-np.sum(w0 * ab, 1) / np.maximum(np.sum(ab * ab, 1), 1e-12), lo, hi)
-    dist = np.linalg.norm(w0 + t[:, None] * ab, axis=1)
+    lo, hi = _clip(lo, hi, np.sum(w0 * d, -1), np.sum(ab * d, -1))
+    t = np.clip(-np.sum(w0 * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-12), lo, hi)
+    dist = np.linalg.norm(w0 + t[..., None] * ab, axis=-1)
     out = np.where(lo <= hi, dist, np.inf)
-    return np.minimum(out, ray_seg(p, ang, a, b))
+    return np.minimum(out, ray_seg(p, ang[..., 0], a, b))
 
 
 def box_seg(hx, hy, a, b):
@@ -114,12 +118,14 @@ class NumpyLabmate:
         return np.min(box_seg(p["half_length"] + extra, p["half_width"], aa, bb)) - p["radius"]
 
     def distances(self, pose):
+        """All sonars at once: wedges ``[K, S]`` -> minimum over segments."""
         c, s = math.cos(pose[2]), math.sin(pose[2])
-        out = np.empty(len(self.mounts))
-        for i, (mx, my, ma) in enumerate(self.mounts):
-            q = np.array([pose[0] + c * mx - s * my, pose[1] + s * mx + c * my])
-            out[i] = np.min(wedge_seg(q, pose[2] + ma, 0.5 * self.p["cone_width"], self.a, self.b))
-        return out
+        m = self.mounts
+        q = np.stack([pose[0] + c * m[:, 0] - s * m[:, 1], pose[1] + s * m[:, 0] + c * m[:, 1]],
+                     -1)
+        d = wedge_seg(q[:, None, :], pose[2] + m[:, 2, None], 0.5 * self.p["cone_width"],
+                      self.a, self.b)
+        return np.min(d, axis=1)
 
     def readings(self, true):
         p = self.p
@@ -182,8 +188,8 @@ class NumpyLabmate:
         else:
             nb = self.cfg.orient_bins
             delta = 2 * math.pi / nb
-            prof = np.array([np.min(wedge_seg(pivot, th + j * delta, 0.5 * delta + 1e-4,
-                                               self.a, self.b)) for j in range(nb)])
+            prof = np.min(wedge_seg(pivot, th + delta * np.arange(nb)[:, None],
+                                    0.5 * delta + 1e-4, self.a, self.b), axis=1)
             best, best_score = 0.0, -np.inf
             half = 0.5 * p["cone_width"]
             for k in range(nb):
