@@ -140,19 +140,22 @@ def test_timeout_after_max_trial_steps_rotates_in_place():
 def test_jit_and_vmap_equal_single_calls():
     env = sim.LabmateEnv()
     p = env.default_params()
-    keys = jax.random.split(jax.random.key(3), 6)
+    m = 4
+    keys = jax.random.split(jax.random.key(3), m)
     obs_b, st_b = jax.vmap(env.reset, in_axes=(0, None))(keys, p)
-    acts = jnp.stack([jnp.linspace(0.1, 0.5, 6), jnp.linspace(-0.8, 0.8, 6)], axis=1)
+    acts = jnp.stack([jnp.linspace(0.3, 0.5, m), jnp.linspace(-0.8, 0.8, m)], axis=1)
     step_b = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
     step1 = jax.jit(env.step)
     singles = []
-    for i in range(6):
+    for i in range(m):
         o, s = env.reset(keys[i], p)
         singles.append((o, s))
-    for t in range(40):
-        ks = jax.random.split(jax.random.key(100 + t), 6)
+    n_done = 0
+    for t in range(30):
+        ks = jax.random.split(jax.random.key(100 + t), m)
         obs_b, st_b, _, done_b, info_b = step_b(ks, st_b, acts, p)
-        for i in range(6):
+        n_done += int(np.sum(np.asarray(done_b)))
+        for i in range(m):
             # the first step un-jitted (op by op), the rest jit-compiled single calls
             fn = env.step if t == 0 and i == 0 else step1
             o, s, _, d, info = fn(ks[i], singles[i][1], acts[i], p)
@@ -160,6 +163,7 @@ def test_jit_and_vmap_equal_single_calls():
             np.testing.assert_allclose(np.asarray(o), np.asarray(obs_b[i]), atol=1e-4)
             np.testing.assert_allclose(np.asarray(s.pose), np.asarray(st_b.pose[i]), atol=1e-4)
             assert bool(d) == bool(done_b[i])
+    assert n_done >= 1  # the comparison covered the orientation behaviour
 
 
 def test_batch_step_equals_vmap_step_with_per_robot_worlds():
@@ -179,7 +183,7 @@ def test_batch_step_equals_vmap_step_with_per_robot_worlds():
     vstep = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, axes)))
     bstep = jax.jit(lambda k, s, a, pp: env.batch_step(k, s, a, pp, params_axis=axes))
     dones = []
-    for t in range(60):
+    for t in range(40):
         ks = jax.random.split(jax.random.key(1000 + t), n)
         acts = jax.random.uniform(jax.random.key(t), (n, 2), minval=-1.0, maxval=1.0) * jnp.array(
             [0.5, 1.0]

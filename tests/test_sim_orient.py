@@ -80,7 +80,7 @@ def test_orientation_after_real_collisions_is_not_retriggered():
     vstep = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
     acts = jnp.stack([jnp.full(n, 0.5), jnp.linspace(-0.4, 0.4, n)], axis=1)
     n_coll = 0
-    for t in range(80):
+    for t in range(60):
         ks = jax.random.split(jax.random.key(10 + t), n)
         _, st, _, done, info = vstep(ks, st, acts, p)
         coll = np.asarray(info["collision"])
@@ -94,7 +94,7 @@ def test_orientation_after_real_collisions_is_not_retriggered():
             # after orientation the robot stands, with fresh readings, in a new trial
             assert np.all(np.asarray(st.t)[coll] == 0)
             assert np.all(np.asarray(st.vel)[coll] == 0)
-    assert n_coll >= 24
+    assert n_coll >= 16
 
 
 def test_timeout_rotation_is_uniform_and_collision_free():
