@@ -328,21 +328,25 @@ def predict(state: DCSState, x: Array, params: DCSParams) -> dict:
 # --------------------------------------------------------------------------------------------
 
 
-def hebbian(state: DCSState, fwd: Forward, params: DCSParams) -> DCSState:
+def hebbian(state: DCSState, fwd: Forward, params: DCSParams, do: Array | bool = True) -> DCSState:
     """Competitive Hebbian update, non-symmetric with decay (eq. 4, §2.2).
 
     Sets ``C[bmu, sec] = C[sec, bmu] = 1``; the *other* connections emerging from the bmu
     are multiplied by ``alpha`` and those falling below ``theta`` are deleted. Only the bmu's
     row decays, so no unit can be cut off by the updates of others **[decision on the exact
-    form]**. A no-op when fewer than two units are active.
+    form]**. A no-op when fewer than two units are active or ``do`` is false. Touches one row
+    and one entry: O(N), not O(N²).
     """
     bmu, sec = fwd.bmu, fwd.second
     lat = state.lateral
-    row = lat[bmu] * params.alpha
+    ok = jnp.logical_and(fwd.has_second, do)
+    old_row = lat[bmu]
+    row = old_row * params.alpha
     row = jnp.where(row < params.theta, 0.0, row)
     row = row.at[sec].set(1.0).at[bmu].set(0.0)
-    new = lat.at[bmu].set(row).at[sec, bmu].set(1.0)
-    return state.replace(lateral=jnp.where(fwd.has_second, new, lat))
+    lat = lat.at[bmu].set(jnp.where(ok, row, old_row))
+    lat = lat.at[sec, bmu].set(jnp.where(ok, 1.0, lat[sec, bmu]))
+    return state.replace(lateral=lat)
 
 
 # --------------------------------------------------------------------------------------------
@@ -369,13 +373,19 @@ def modulation(state: DCSState, fwd: Forward) -> Array:
 
 
 def kohonen(
-    state: DCSState, x: Array, fwd: Forward, params: DCSParams, mode: str = "modulated"
+    state: DCSState,
+    x: Array,
+    fwd: Forward,
+    params: DCSParams,
+    mode: str = "modulated",
+    do: Array | bool = True,
 ) -> DCSState:
     """Kohonen rule on the bmu and its neighbourhood (eq. 15).
 
     ``Δe_bmu = ε_b·m·(x − e_bmu)``, ``Δe_i = ε_n·m·(x − e_i)`` for the other units of
     ``Nh(bmu)``; ``m`` from :func:`modulation` when ``mode="modulated"``, ``m = 1`` when
-    ``mode="plain"``. Freeze the centers with ``eps_b = eps_n = 0``. ``mode`` is static.
+    ``mode="plain"``. Freeze the centers with ``eps_b = eps_n = 0``. ``mode`` is static; a
+    false ``do`` makes it a no-op.
     """
     if mode not in KOHONEN_MODES:
         raise ConfigError(f"kohonen mode = {mode!r} is not allowed: choose one of {KOHONEN_MODES}")
@@ -383,7 +393,7 @@ def kohonen(
     n = state.active.shape[-1]
     is_bmu = jnp.arange(n) == fwd.bmu
     rate = jnp.where(is_bmu, params.eps_b, jnp.where(fwd.nh, params.eps_n, 0.0)) * m
-    rate = jnp.where(fwd.any_active, rate, 0.0)
+    rate = jnp.where(jnp.logical_and(fwd.any_active, do), rate, 0.0)
     x = jnp.asarray(x, jnp.float32)
     return state.replace(centers=state.centers + rate[:, None] * (x - state.centers))
 

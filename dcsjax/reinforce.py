@@ -284,21 +284,27 @@ class ReinforceDCS:
         n1 = _floor_sigma(n0.replace(outputs=outputs), p.sigma_min)
         # ---- resource (squared TD error) at the unit that was bmu at s_{t−1} ----
         n1 = net.accumulate_resource(n1, state.prev_bmu, jnp.where(has_prev, delta**2, 0.0), p.dcs)
-        # ---- topology and centers at s_t ----
-        n1 = net.hebbian(n1, fwd, p.dcs)
-        n1 = net.kohonen(n1, obs, fwd, p.dcs, self.kohonen)
-        # ---- growth ----
-        interval = jnp.maximum(p.insert_interval, 1.0).astype(jnp.int32)
-        n1, ins_e = net.insert_error_driven(n1, p.dcs, do=(state.step % interval) == 0)
-        n1, ins_d = net.insert_distance_driven(n1, obs, fwd, p.dcs, do=~ins_e.inserted)
-        n1 = _floor_sigma(n1, p.sigma_min)
-
-        # ---- divergence check, freeze ----
+        # ---- divergence check before anything else changes: a bad update is dropped whole
+        # and the agent frozen from here on (O(N·A) selects, the lateral matrix untouched) ----
         bad = _diverged(n1, p)
         newly = ok & bad
         accept = ok & ~bad
-        new_net = jax.tree.map(lambda a, b: jnp.where(accept, a, b), n1, n0)
-        new_opt = jax.tree.map(lambda a, b: jnp.where(accept, a, b), opt_state, state.opt_state)
+        keep = lambda a, b: jnp.where(accept, a, b)  # noqa: E731
+        n1 = n1.replace(  # only these changed so far; lateral and active did not
+            resource=keep(n1.resource, n0.resource),
+            outputs=jax.tree.map(keep, n1.outputs, n0.outputs),
+        )
+        opt_state = jax.tree.map(keep, opt_state, state.opt_state)
+        # ---- topology and centers at s_t (gated by `accept`) ----
+        n1 = net.hebbian(n1, fwd, p.dcs, do=accept)
+        n1 = net.kohonen(n1, obs, fwd, p.dcs, self.kohonen, do=accept)
+        # ---- growth ----
+        interval = jnp.maximum(p.insert_interval, 1.0).astype(jnp.int32)
+        try_err = accept & ((state.step % interval) == 0)
+        n1, ins_e = net.insert_error_driven(n1, p.dcs, do=try_err)
+        n1, ins_d = net.insert_distance_driven(n1, obs, fwd, p.dcs, do=accept & ~ins_e.inserted)
+        new_net = _floor_sigma(n1, p.sigma_min)
+        new_opt = opt_state
 
         # ---- act: u_t ~ N(μ, σ²) (eq. 10) ----
         u = mu + sigma * jax.random.normal(key, mu.shape)
@@ -325,7 +331,7 @@ class ReinforceDCS:
             value=value,
             mu=mu,
             sigma=sigma,
-            inserted=accept & (ins_e.inserted | ins_d.inserted),
+            inserted=ins_e.inserted | ins_d.inserted,
             units=new_net.n_units,
         )
         return new, u, info
@@ -339,8 +345,10 @@ def _floor_sigma(n: net.DCSState, sigma_min) -> net.DCSState:
 
 
 def _diverged(n: net.DCSState, p: ReinforceParams) -> jax.Array:
-    floats = [x for x in jax.tree.leaves(n) if jnp.issubdtype(x.dtype, jnp.floating)]
-    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in floats]))
+    """Non-finite outputs, centers or resources, ``|V_j| > value_bound`` or ``σ_j > sigma_max``
+    (lateral strengths are in [0, 1] by construction and are not checked)."""
+    leaves = [n.centers, n.resource, *jax.tree.leaves(n.outputs)]
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
     act = n.active
     vmax = jnp.max(jnp.where(act, jnp.abs(n.outputs["value"]), 0.0))
     smax = jnp.max(jnp.where(act[:, None], n.outputs["sigma"], 0.0))

@@ -29,6 +29,7 @@ import argparse
 import copy
 import dataclasses
 import difflib
+import functools
 import json
 import math
 import os
@@ -313,6 +314,12 @@ def psi(readings, p_sim):
     phi = jnp.sqrt(jnp.clip((readings - p_sim.x_min) / (p_sim.x_max - p_sim.x_min), 0.0, 1.0))
     c = p_sim.trigger_mask.astype(jnp.float32)
     return jnp.sum(c * phi) / jnp.sum(c)
+
+
+@functools.lru_cache(maxsize=8)
+def get_program(st: Static) -> Program:
+    """One :class:`Program` (and so one compilation) per static configuration."""
+    return Program(st)
 
 
 class Program:
@@ -612,7 +619,7 @@ def train(cfg: dict, out: Path, resume: bool = False, log=print, stop_after_chun
 
     st = static_of(cfg)
     params = build_params(cfg)
-    prog = Program(st)
+    prog = get_program(st)
     skeys = seed_keys(cfg["run"]["root_seed"], st.n_seeds)
     max_steps = cfg["run"]["max_steps"] or st.trials * 201 + 1
     n_chunks_max = math.ceil(max_steps / st.chunk_steps)
@@ -1030,7 +1037,7 @@ def explain(out: Path, seed: int) -> str:
     st = static_of(cfg)
     if not 0 <= seed < st.n_seeds:
         raise ConfigError(f"--explain {seed} is out of range: seeds are 0..{st.n_seeds - 1}")
-    prog = Program(st)
+    prog = get_program(st)
     params = build_params(cfg)
     template = jax.device_get(prog.init(seed_keys(cfg["run"]["root_seed"], st.n_seeds), params))
     carry, _ = R.load_checkpoint(out / "checkpoint", template)

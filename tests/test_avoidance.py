@@ -1,0 +1,186 @@
+"""The avoidance experiment: configuration, reinforcement, criterion, resume, results."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dcsjax import results as R
+from dcsjax.validation import ConfigError
+from experiments import avoidance as A
+
+# One small static configuration shared by the tests below (compiled once).
+SMALL = ["--seeds", "2", "--trials", "6", "--chunk-steps", "60", "--eval-steps", "40"]
+SMALL_SET = ["controller.n_max=12"]
+
+
+def small_cfg(**over):
+    sets = SMALL_SET + [f"{k}={json.dumps(v)}" for k, v in over.items()]
+    return A.resolve_config(None, sets, seeds=2, trials=6, chunk_steps=60, eval_steps=40)
+
+
+# ---- configuration ---------------------------------------------------------------------------
+
+
+def test_config_layers_and_paper_symbols(tmp_path):
+    f = tmp_path / "c.json"
+    f.write_text(json.dumps({"reinforce": {"beta_mu": 5e-4}, "gamma": 0.8}))
+    cfg = A.resolve_config(str(f), ["beta_mu=7e-4", "dcs.d=0.7", "sonar=ideal"], seeds=3)
+    assert cfg["reinforce"]["beta_mu"] == 7e-4  # --set wins over the file
+    assert cfg["reinforce"]["gamma"] == 0.8
+    assert cfg["dcs"]["d"] == 0.7 and cfg["sim"]["sonar"] == "ideal" and cfg["run"]["seeds"] == 3
+
+
+@pytest.mark.parametrize(
+    "sets, pattern",
+    [
+        (["beta_mu=-1"], r"ReinforceParams\.beta_mu = -1\.0 is out of range"),
+        (["gamma=1.5"], r"ReinforceParams\.gamma = 1\.5 is out of range: must be \[0\.0, 1\.0\]"),
+        (["sigma_min=0"], r"ReinforceParams\.sigma_min = 0\.0 is out of range: must be > 0"),
+        (["lambda_=2"], r"ReinforceParams\.lambda_"),
+        (["n_max=0"], r"controller\.n_max = 0 is out of range"),
+        (["d=0"], r"DCSParams\.d = 0\.0 is out of range"),
+        (["beta_muu=1"], r"unknown config key 'beta_muu'; did you mean 'beta_mu'\?"),
+        (["reinforce.gama=1"], r"did you mean 'reinforce.gamma'"),
+        (["sonar=realistik"], r"did you mean 'realistic'"),
+        (["noise=2"], r"SimParams\.noise"),
+        (["seeds=ten"], r"run\.seeds = 'ten' has the wrong type"),
+        (["gamma"], r"expected key=value"),
+    ],
+)
+def test_bad_settings_are_refused_before_compiling(sets, pattern):
+    with pytest.raises(ConfigError, match=pattern):
+        A.resolve_config(None, sets)
+
+
+def test_cli_error_is_one_line_and_nothing_is_lost(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "results.npz").write_bytes(b"precious")
+    assert A.main(["--out", str(out), "--set", "gamma=2"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ReinforceParams.gamma") and "Traceback" not in err
+    assert A.main(["--out", str(out)]) == 2
+    assert "exists and is not empty" in capsys.readouterr().err
+    assert (out / "results.npz").read_bytes() == b"precious"
+    assert A.main(["--out", str(tmp_path / "none"), "--resume"]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
+    assert A.main(["--world", str(tmp_path / "missing.json"), "--out", str(tmp_path / "w")]) == 2
+
+
+def test_help_lists_every_option(capsys):
+    with pytest.raises(SystemExit):
+        A.main(["--help"])
+    text = capsys.readouterr().out
+    for opt in [
+        "--seeds",
+        "--trials",
+        "--sonar",
+        "--out",
+        "--config",
+        "--set",
+        "--world",
+        "--resume",
+        "--overwrite",
+        "--explain",
+        "reinforce.beta_sigma",
+        "dcs.eps_b",
+    ]:
+        assert opt in text
+
+
+# ---- reinforcement (eqs. 17-18) --------------------------------------------------------------
+
+
+def test_psi_matches_eqs_17_18():
+    p = A.build_params(small_cfg())["sim_train"]
+    s = jnp.array([0.2, 2.0, 1.1, 0.65, 0.3, 0.3, 0.3, 0.3])
+    phi = np.sqrt((np.array([0.2, 2.0, 1.1, 0.65]) - 0.2) / 1.8)
+    assert float(A.psi(s, p)) == pytest.approx(phi.mean(), rel=1e-6)
+    # Only the four front sonars count.
+    s2 = s.at[4:].set(2.0)
+    assert float(A.psi(s2, p)) == pytest.approx(float(A.psi(s, p)))
+
+
+# ---- the learned criterion -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("v0, turn", [(0.0, 0.0), (0.0, 1.0)])
+def test_standing_still_or_spinning_does_not_meet_the_criterion(v0, turn):
+    cfg = small_cfg(v0=v0, sigma_v0=1e-3, sigma_w0=1e-3, sigma_min=1e-4)
+    st = A.static_of(cfg)
+    prog = A.get_program(st)
+    params = A.build_params(cfg)
+    keys = A.seed_keys(0, 2)
+    carry = prog.init(keys, params)
+    mu = carry["agent"].net.outputs["mu"].at[:, 0, 1].set(turn)
+    carry["agent"] = carry["agent"].replace(
+        net=carry["agent"].net.replace(outputs={**carry["agent"].net.outputs, "mu": mu})
+    )
+    ev = prog.evaluate(carry, keys, params)
+    assert np.all(ev["speed"] < 0.01) and not np.any(ev["meets"]), ev
+
+
+# ---- resume: bit-identical to an uninterrupted run -------------------------------------------
+
+
+def test_resume_is_bit_identical(tmp_path):
+    cfg = small_cfg()
+    a = tmp_path / "a"
+    b = tmp_path / "b"
+    for d in (a, b):
+        d.mkdir()
+    full = A.train(cfg, a, log=lambda m: None)
+    with pytest.raises(A.Stop):
+        A.train(cfg, b, log=lambda m: None, stop_after_chunks=1)  # "killed" after one chunk
+    resumed = A.train(cfg, b, resume=True, log=lambda m: None)
+    assert len(full["evals"]) >= 2
+    assert full["evals"] == resumed["evals"]
+    for x, y in zip(jax.tree.leaves(full["carry"]), jax.tree.leaves(resumed["carry"])):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    # The trial records are real: every seed finished its 6 trials with >= 1 step each.
+    steps = np.asarray(full["carry"]["buffer"]["steps"])
+    assert np.all(steps >= 1) and np.all(np.asarray(full["carry"]["trial"]) == 6)
+    # A corrupted checkpoint is refused, not loaded.
+    ck = b / "checkpoint.npz"
+    ck.write_bytes(ck.read_bytes()[:-10])
+    with pytest.raises(R.ResultsError, match="integrity"):
+        A.train(cfg, b, resume=True, log=lambda m: None)
+
+
+# ---- the whole command: results load in one call ---------------------------------------------
+
+
+@pytest.mark.slow
+def test_command_writes_a_loadable_dataset(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert A.main([*SMALL, "--set", SMALL_SET[0], "--out", str(out)]) == 0
+    ds = R.load(out)
+    assert dict(ds.sizes) == {"seed": 2, "trial": 6, "eval": ds.sizes["eval"]}
+    for v in ["collided", "steps", "reinforcement", "td_error", "units", "distance", "speed"]:
+        assert ds[v].dims == ("seed", "trial")
+    for v in ["learned", "trials_to_criterion", "diverged"]:
+        assert ds[v].dims == ("seed",)
+    assert ds["eval_speed"].dims == ("seed", "eval")
+    assert json.loads(ds.attrs["config"])["run"]["trials"] == 6
+    for k in ["dcsjax_version", "git_commit", "jax_version"]:
+        assert ds.attrs[k]
+    # Trial bookkeeping is consistent: a trial ends by a collision or at the step limit.
+    steps, coll = ds["steps"].values, ds["collided"].values
+    assert np.all((coll == 1) | (steps == 200))
+    for f in [
+        "fig6_td_error_reinforcement.png",
+        "fig5_trajectories.png",
+        "trials_to_criterion.png",
+        "units_and_collisions.png",
+    ]:
+        assert (out / "plots" / f).stat().st_size > 10_000
+    text = A.explain(out, 1)
+    assert "R0: IF s0≈" in text and "(σ=" in text
+    capsys.readouterr()
+    # A truncated results file is refused with a message.
+    (out / "results.npz").write_bytes((out / "results.npz").read_bytes()[:100])
+    with pytest.raises(R.ResultsError, match="integrity"):
+        R.load(out)
