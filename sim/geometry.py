@@ -73,7 +73,7 @@ def _clip_interval(lo, hi, c0, c1):
     return lo, hi
 
 
-def wedge_segment_distance(p, direction, half_angle, a, b):
+def wedge_segment_distance(p, direction, half_angle, a, b, include_ray=True):
     """Exact minimum distance from the apex ``p`` to the part of each segment inside a wedge.
 
     The wedge (a sonar cone) has its apex at ``p``, axis angle ``direction`` and half-opening
@@ -96,12 +96,16 @@ def wedge_segment_distance(p, direction, half_angle, a, b):
     lo, hi = _clip_interval(lo, hi, -cross2(dl, w0), -cross2(dl, ab))
     # left of the right edge: cross(dr, w) >= 0
     lo, hi = _clip_interval(lo, hi, cross2(dr, w0), cross2(dr, ab))
-    # in front of the apex: dot(d, w) >= 0 (only binding for half_angle = 0)
-    lo, hi = _clip_interval(lo, hi, dot2(d, w0), dot2(d, ab))
+    if include_ray:
+        # in front of the apex: dot(d, w) >= 0 (only binding for half_angle = 0: for
+        # 0 < half_angle < pi/2 the two edge half-planes already cut out exactly the wedge)
+        lo, hi = _clip_interval(lo, hi, dot2(d, w0), dot2(d, ab))
     tp = -dot2(w0, ab) / jnp.maximum(dot2(ab, ab), _EPS)
     t = jnp.clip(tp, lo, hi)
     dist = _norm(w0 + t[..., None] * ab)
     dist = jnp.where(lo <= hi, dist, INF)
+    if not include_ray:
+        return dist
     return jnp.minimum(dist, ray_segment_distance(p, d, a, b))
 
 
@@ -120,6 +124,18 @@ def from_frame(pose, pts):
     return jnp.stack([x, y], axis=-1)
 
 
+def box_segment_intersects(hx, hy, a, b):
+    """Separating-axis test: does the box ``|x| <= hx, |y| <= hy`` meet segments ``[a, b]``?"""
+    e = 0.5 * (b - a)
+    c = 0.5 * (a + b)
+    ex, ey = jnp.abs(e[..., 0]), jnp.abs(e[..., 1])
+    return (
+        (jnp.abs(c[..., 0]) <= hx + ex)
+        & (jnp.abs(c[..., 1]) <= hy + ey)
+        & (jnp.abs(cross2(e, c)) <= hx * ey + hy * ex)
+    )
+
+
 def box_segment_distance(hx, hy, a, b):
     """Distance between the axis-aligned box ``|x| <= hx, |y| <= hy`` and segments ``[a, b]``.
 
@@ -129,14 +145,7 @@ def box_segment_distance(hx, hy, a, b):
     segment normal). ``hx = hy = 0`` gives the point-segment distance (a circular robot).
     Written with squared distances and one square root (this is the simulator's inner loop).
     """
-    e = 0.5 * (b - a)
-    c = 0.5 * (a + b)
-    ex, ey = jnp.abs(e[..., 0]), jnp.abs(e[..., 1])
-    inter = (
-        (jnp.abs(c[..., 0]) <= hx + ex)
-        & (jnp.abs(c[..., 1]) <= hy + ey)
-        & (jnp.abs(cross2(e, c)) <= hx * ey + hy * ex)
-    )
+    inter = box_segment_intersects(hx, hy, a, b)
     ab = b - a
     inv = 1.0 / jnp.maximum(dot2(ab, ab), _EPS)
     ax, ay = a[..., 0], a[..., 1]

@@ -289,13 +289,38 @@ def sonar_distances(pose, params: SimParams):
     """Noise-free sonar distances ``f32[K]``: exact wedge minimum (``inf`` = nothing in cone)."""
     w = params.world
     m = params.mounts
-    p = g.from_frame(pose, m[:, :2])  # [K, 2]
-    ang = pose[2] + m[:, 2]
-    d = g.wedge_segment_distance(
-        p[:, None, :], ang[:, None], 0.5 * params.cone_width,
-        w.walls[None, :, 0], w.walls[None, :, 1],
-    )  # [K, S]
+    p = g.from_frame(pose, m[:, :2])[:, None, :]  # [K, 1, 2]
+    ang = (pose[2] + m[:, 2])[:, None]
+    a, b = w.walls[None, :, 0], w.walls[None, :, 1]
+    half = 0.5 * params.cone_width
+
+    def wedge(_):
+        return g.wedge_segment_distance(p, ang, half, a, b, include_ray=False)
+
+    def ray(_):
+        return g.ray_segment_distance(p, g.unit(ang), a, b)
+
+    # [decision] cones narrower than 0.1 deg are cast as one ray (the idealized sonar); a
+    # real branch unless cone_width itself is batched under vmap
+    d = jax.lax.cond(half > 1e-3, wedge, ray, None)  # [K, S]
     return jnp.min(jnp.where(w.valid[None, :], d, jnp.inf), axis=1)
+
+
+def in_contact(pose, params: SimParams):
+    """Does the footprint touch a wall? (``clearance <= 0``; a separating-axis test when the
+    footprint has no rounded corners, which is a real branch unless ``radius`` is batched)."""
+    w = params.world
+
+    def box(_):
+        aa = g.to_frame(pose, w.walls[:, 0])
+        bb = g.to_frame(pose, w.walls[:, 1])
+        return jnp.any(w.valid & g.box_segment_intersects(params.half_length, params.half_width,
+                                                          aa, bb))
+
+    def rounded(_):
+        return clearance(pose, params) <= 0.0
+
+    return jax.lax.cond(params.radius > 0.0, rounded, box, None)
 
 
 def sonar_readings(key, distances, params: SimParams):
@@ -317,7 +342,7 @@ def drive(pose, vel, action, params: SimParams, n_substeps: int):
         v1 = v + jnp.clip(cmd_v - v, -params.acc_v * h, params.acc_v * h)
         w1 = w + jnp.clip(cmd_w - w, -params.acc_omega * h, params.acc_omega * h)
         new = arc_step(pose, v1, w1, h)
-        hit = clearance(new, params) <= 0.0
+        hit = in_contact(new, params)
         move = ~stopped & ~hit
         pose = jnp.where(move, new, pose)
         dist = dist + jnp.where(move, jnp.abs(v1) * h, 0.0)
@@ -379,7 +404,8 @@ def orient_pose(key, pose, collided, params: SimParams, config: SimConfig):
     delta = 2 * math.pi / nb
     rel = delta * jnp.arange(nb, dtype=jnp.float32)
     prof = g.wedge_segment_distance(
-        pivot[None, None, :], (th + rel)[:, None], 0.5 * delta + 1e-4, a[None], b[None]
+        pivot[None, None, :], (th + rel)[:, None], 0.5 * delta + 1e-4, a[None], b[None],
+        include_ray=False,
     )
     prof = jnp.min(jnp.where(w.valid[None, :], prof, jnp.inf), axis=1)  # [nb]
     # sector of each sonar relative to the robot heading: hull of mount direction and cone
