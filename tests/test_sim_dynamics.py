@@ -63,20 +63,26 @@ def test_velocity_and_acceleration_limits():
     assert float(s2.vel[0]) == pytest.approx(0.4, abs=1e-6)  # v_min = 0, decelerating
 
 
-@pytest.mark.parametrize("heading", [0.0, 0.35, -0.6])
-def test_no_tunnelling_through_thin_wall_at_max_speed(heading):
+@pytest.mark.parametrize(
+    "heading,circle", [(0.0, False), (0.35, False), (-0.6, False), (0.3, True)]
+)
+def test_no_tunnelling_through_thin_wall_at_max_speed(heading, circle):
     # a zero-thickness wall at x = 2; sonar trigger off so only the bumper can stop the robot
     wall = np.array([[[2.0, -3.0], [2.0, 3.0]]])
     env = sim.LabmateEnv(sim.SimConfig(orient_in_step=False, max_trial_steps=10_000))
-    p = env.default_params(open_world(wall), v_max=3.0, acc_v=100.0, trigger_dist=0.0)
+    shape = dict(half_length=0.0, half_width=0.0, radius=0.375) if circle else {}
+    p = env.default_params(open_world(wall), v_max=3.0, acc_v=100.0, trigger_dist=0.0, **shape)
     s = state_at(env, p, (0.0, 0.0, heading), vel=(3.0, 0.0))
     step = jax.jit(env.step)
     for i in range(20):
         _, s, _, done, info = step(jax.random.key(i), s, jnp.array([3.0, 0.0]), p)
-        front = np.asarray(
-            sim.geometry.from_frame(s.pose, jnp.array([[0.375, 0.375], [0.375, -0.375]]))
-        )
-        assert np.all(front[:, 0] < 2.0), (i, front)
+        if circle:
+            assert float(s.pose[0]) + 0.375 < 2.0
+        else:
+            front = np.asarray(
+                sim.geometry.from_frame(s.pose, jnp.array([[0.375, 0.375], [0.375, -0.375]]))
+            )
+            assert np.all(front[:, 0] < 2.0), (i, front)
         if bool(done):
             break
     assert bool(info["bumper"]) and bool(info["collision"])
