@@ -9,6 +9,7 @@ from .labmate import (
     arc_step,
     clearance,
     drive,
+    in_contact,
     make_params,
     orient,
     orient_pose,
@@ -34,7 +35,8 @@ from .worlds import (
 
 __all__ = [
     "DEFAULT_MOUNTS", "LabmateEnv", "SimConfig", "SimParams", "SimState", "World", "arc_step",
-    "clearance", "drive", "load_world", "make_params", "make_world", "orient", "orient_pose",
+    "clearance", "drive", "in_contact", "load_world", "make_params", "make_world", "orient",
+    "orient_pose",
     "paper_reward", "random_world", "reset", "sonar_distances", "sonar_readings", "stack_worlds",
     "step", "test_world", "training_world", "validate_params", "world_from_dict",
     "world_to_dict", "zero_reward",
