@@ -221,3 +221,24 @@ def test_numpy_reference_agrees_with_jax():
         np.testing.assert_allclose(np.asarray(s.pose[:2]), ref.pose[:2], atol=2e-3)
         np.testing.assert_allclose(np.asarray(o), ro, atol=5e-3)
     assert n_coll >= 1  # the comparison covered a collision and the orientation behaviour
+
+
+def test_batch_step_equals_vmap_step_with_shared_params():
+    env = sim.LabmateEnv(sim.SimConfig(max_trial_steps=8, orient_pass_size=2))
+    p = env.default_params()
+    n = 8
+    _, st = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(1), n), p)
+    st_a = st_b = st
+    vstep = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    bstep = jax.jit(env.batch_step)
+    acts = jnp.stack([jnp.full(n, 0.5), jnp.linspace(-1.0, 1.0, n)], axis=1)
+    total = 0
+    for t in range(20):
+        ks = jax.random.split(jax.random.key(50 + t), n)
+        oa, st_a, _, da, _ = vstep(ks, st_a, acts, p)
+        ob, st_b, _, db, _ = bstep(ks, st_b, acts, p)
+        np.testing.assert_allclose(np.asarray(oa), np.asarray(ob), atol=1e-5)
+        np.testing.assert_allclose(np.asarray(st_a.pose), np.asarray(st_b.pose), atol=1e-5)
+        np.testing.assert_array_equal(np.asarray(st_a.t), np.asarray(st_b.t))
+        total += int(np.sum(np.asarray(da)))
+    assert total >= n  # every robot timed out at least once (max_trial_steps = 8)
