@@ -3,8 +3,10 @@ PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
 VENV   := .venv
 BIN    := $(VENV)/bin
 DEMO_OUT ?= runs/demo
+# The paper's experiment at a small scale that finishes in a few minutes on 2 cores.
+DEMO_ARGS ?= --seeds 8 --trials 300 --chunk-steps 5000 --eval-steps 1000
 
-.PHONY: demo test lint clean
+.PHONY: demo dcs-demo test lint clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -19,7 +21,11 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 	touch $@ $(VENV)/.installed
 
 demo: $(VENV)/.installed
-	$(BIN)/python -m experiments.dcs_demo --out $(DEMO_OUT) --overwrite
+	$(BIN)/python -m experiments.avoidance $(DEMO_ARGS) --out $(DEMO_OUT) --overwrite
+
+# The DCS library on probe problems (supervised fit, learning-rate batch, topology).
+dcs-demo: $(VENV)/.installed
+	$(BIN)/python -m experiments.dcs_demo --out runs/dcs-demo --overwrite
 
 test: $(VENV)/.installed-test
 	$(BIN)/python -m ruff check .
