@@ -452,7 +452,7 @@ class Program:
             term, _, cinfo, _ = jax.vmap(env.step_core, in_axes=(0, 0, 0, None))(
                 k_env, c["sim"], u_exec, p_sim
             )
-            oriented = _orient_where(env, k_or, c["sim"], done, p_sim)
+            oriented, _ = simlib.orient_where(k_or, c["sim"], done, p_sim, env.config)
             new_sim = jax.tree.map(
                 lambda a, b: jnp.where(done.reshape((n,) + (1,) * (a.ndim - 1)), a, b),
                 oriented,
@@ -484,7 +484,6 @@ class Program:
             }
             return new, None
 
-        del simlib
         out, _ = jax.lax.scan(body, carry, jnp.arange(n_steps))
         return out
 
@@ -562,30 +561,6 @@ class Program:
             tot["collisions_per_100m"] <= float(crit["collisions_per_100m"])
         )
         return tot
-
-
-def _orient_where(env, keys, states, mask, p_sim):
-    """The orientation behaviour for the robots in ``mask`` only, in compacted passes of a fixed
-    size (zero passes when no trial ended): others keep their state."""
-    import jax
-    import jax.numpy as jnp
-
-    import sim
-
-    n = mask.shape[0]
-    cap = min(max(4, n // 16), n)
-
-    def body(c):
-        st, rem = c
-        (idx,) = jnp.nonzero(rem, size=cap, fill_value=n)
-        gi = jnp.minimum(idx, n - 1)
-        sub = jax.tree.map(lambda x: x[gi], states)
-        new, _ = jax.vmap(lambda k, s: sim.orient(k, s, p_sim, env.config))(keys[gi], sub)
-        st = jax.tree.map(lambda full, part: full.at[idx].set(part, mode="drop"), st, new)
-        return st, rem.at[idx].set(False, mode="drop")
-
-    out, _ = jax.lax.while_loop(lambda c: jnp.any(c[1]), body, (states, mask))
-    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -930,8 +905,8 @@ def write_plots(out: Path, cfg: dict, arrays: dict, run: dict, log=print) -> Non
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    import sim
     from dcsjax.stats import moving_average, quantile_band
+    from sim import render
 
     pdir = out / "plots"
     pdir.mkdir(exist_ok=True)
@@ -1004,12 +979,9 @@ def write_plots(out: Path, cfg: dict, arrays: dict, run: dict, log=print) -> Non
         (axes[0], train_w, p0, c0, "start of training (training world)"),
         (axes[1], test_w, p1, c1, "after training (test world, learning frozen)"),
     ]:
-        segs = np.asarray(sim.worlds.segments_of(w))
-        for a, b in segs:
-            ax.plot([a[0], b[0]], [a[1], b[1]], "k-", lw=1.5)
-        ax.plot(p[:, 0], p[:, 1], "-", lw=0.8, color="tab:blue")
-        ax.plot(p[col, 0], p[col, 1], "x", color="tab:red", label=f"collisions ({int(col.sum())})")
-        ax.set_aspect("equal")
+        render.plot_world(ax, w)
+        render.plot_trajectory(ax, p, col)
+        ax.plot([], [], "x", color="tab:red", label=f"collisions ({int(col.sum())})")
         ax.set_title(f"{title}: 60 s")
         ax.legend(fontsize=7, loc="upper right")
     fig.savefig(pdir / "fig5_trajectories.png", dpi=110)

@@ -454,6 +454,43 @@ def orient(key, state: SimState, params: SimParams, config: SimConfig):
     return new, {"orient_ok": ok, "orient_backup": backup, "orient_turn": turn}
 
 
+def orient_where(keys, states, mask, params, config: SimConfig, params_axis=None):
+    """The orientation behaviour for the robots in ``mask`` only, over a batch.
+
+    Under ``vmap`` both branches of ``lax.cond`` run for every robot; here the indices of the
+    masked robots are compacted into fixed-size chunks of ``config.orient_pass_size`` rows
+    (default ``max(4, batch // 32)``) processed by a ``lax.while_loop`` until none is left
+    (zero passes when the mask is empty). Unmasked robots keep their state. Returns the new
+    states and the per-robot orientation info (``orient_ok`` etc.; defaults where unmasked).
+    ``params_axis`` as in :meth:`LabmateEnv.batch_step`.
+    """
+    n = keys.shape[0]
+    cap = min(config.orient_pass_size or max(4, n // 32), n)
+    orient_c = functools.partial(orient, config=config)
+    if params_axis is None:
+        bparams, p_ax = params, None
+    else:
+        bparams = jax.vmap(lambda p: p, in_axes=(params_axis,), axis_size=n)(params)
+        p_ax = 0
+    z = jnp.zeros(n, jnp.float32)
+    oinfo0 = {"orient_ok": jnp.ones(n, bool), "orient_backup": z, "orient_turn": z}
+
+    def body(carry):
+        st, oi, rem = carry
+        (idx,) = jnp.nonzero(rem, size=cap, fill_value=n)
+        gi = jnp.minimum(idx, n - 1)
+        take = lambda x: x[gi]  # noqa: E731
+        sub_p = bparams if p_ax is None else jax.tree.map(take, bparams)
+        new, o = jax.vmap(orient_c, in_axes=(0, 0, p_ax))(
+            keys[gi], jax.tree.map(take, states), sub_p)
+        put = lambda full_, part: full_.at[idx].set(part, mode="drop")  # noqa: E731
+        return (jax.tree.map(put, st, new), jax.tree.map(put, oi, o),
+                rem.at[idx].set(False, mode="drop"))
+
+    new, oinfo, _ = jax.lax.while_loop(lambda c: jnp.any(c[2]), body, (states, oinfo0, mask))
+    return new, oinfo
+
+
 # --------------------------------------------------------------------------- env
 
 
@@ -561,33 +598,10 @@ class LabmateEnv:
         ``params_axis``: ``None`` (shared params) or a ``vmap`` in_axes prefix (e.g. ``0``, or a
         ``SimParams`` with ``world=0`` and ``None`` elsewhere for per-robot worlds).
         """
-        n = keys.shape[0]
         core = jax.vmap(self.step_core, in_axes=(0, 0, 0, params_axis))
         term, reward, info, k_or = core(keys, states, actions, params)
         done = info["done"]
-        cap = min(self.config.orient_pass_size or max(4, n // 32), n)
-        orient_c = functools.partial(orient, config=self.config)
-        if params_axis is None:
-            bparams, p_ax = params, None
-        else:
-            bparams = jax.vmap(lambda p: p, in_axes=(params_axis,), axis_size=n)(params)
-            p_ax = 0
-        z = jnp.zeros(n, jnp.float32)
-        oinfo0 = {"orient_ok": jnp.ones(n, bool), "orient_backup": z, "orient_turn": z}
-
-        def body(carry):
-            st, oi, rem = carry
-            (idx,) = jnp.nonzero(rem, size=cap, fill_value=n)
-            gi = jnp.minimum(idx, n - 1)
-            take = lambda x: x[gi]  # noqa: E731
-            sub_p = bparams if p_ax is None else jax.tree.map(take, bparams)
-            new, o = jax.vmap(orient_c, in_axes=(0, 0, p_ax))(
-                k_or[gi], jax.tree.map(take, term), sub_p)
-            put = lambda full_, part: full_.at[idx].set(part, mode="drop")  # noqa: E731
-            return (jax.tree.map(put, st, new), jax.tree.map(put, oi, o),
-                    rem.at[idx].set(False, mode="drop"))
-
-        new, oinfo, _ = jax.lax.while_loop(lambda c: jnp.any(c[2]), body, (term, oinfo0, done))
+        new, oinfo = orient_where(k_or, term, done, params, self.config, params_axis)
         info = {**info, **oinfo}
         return new.readings, new, reward, done, info
 
