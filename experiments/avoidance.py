@@ -316,6 +316,31 @@ def psi(readings, p_sim):
     return jnp.sum(c * phi) / jnp.sum(c)
 
 
+ACC = ("steps", "reinf", "td2", "tdn", "dist", "speed", "sv", "sw", "coll")
+
+
+def fresh_carry(env, key, agent, p_sim, n_trials: int = 0) -> dict:
+    """One robot's loop state at the start of a run: the robot reset in ``p_sim``'s world,
+    ``agent`` with no previous action, empty accumulators, a trial buffer of ``n_trials``."""
+    import jax.numpy as jnp
+
+    obs, s = env.reset(key, p_sim)
+    return {
+        "agent": agent.replace(prev_valid=jnp.zeros((), bool), trace=jnp.zeros_like(agent.trace)),
+        "sim": s,
+        "reward": jnp.zeros((), jnp.float32),
+        "done": jnp.zeros((), bool),
+        "terminal": jnp.zeros((), bool),
+        "psi": psi(obs, p_sim),
+        "acc": {k: jnp.zeros((), jnp.float32) for k in ACC},
+        "trial": jnp.zeros((), jnp.int32),
+        "steps": jnp.zeros((), jnp.int32),
+        "buffer": {k: jnp.full((n_trials,), jnp.nan, jnp.float32) for k in TRIAL_VARS}
+        if n_trials
+        else {},
+    }
+
+
 @functools.lru_cache(maxsize=8)
 def get_program(st: Static) -> Program:
     """One :class:`Program` (and so one compilation) per static configuration."""
@@ -362,27 +387,15 @@ class Program:
     def _init(self, seed_keys, params):
         """Per-seed initial carry (vmapped over seeds)."""
         import jax
-        import jax.numpy as jnp
 
         def one(key):
-            obs, s = self.env.reset(jax.random.fold_in(key, 7), params["sim_train"])
-            return {
-                "agent": self._agent0(params),
-                "sim": s,
-                "reward": jnp.zeros((), jnp.float32),
-                "done": jnp.zeros((), bool),
-                "terminal": jnp.zeros((), bool),
-                "psi": psi(obs, params["sim_train"]),
-                "acc": {
-                    k: jnp.zeros((), jnp.float32)
-                    for k in ("steps", "reinf", "td2", "tdn", "dist", "speed", "sv", "sw", "coll")
-                },
-                "trial": jnp.zeros((), jnp.int32),
-                "steps": jnp.zeros((), jnp.int32),
-                "buffer": {
-                    k: jnp.full((self.st.trials,), jnp.nan, jnp.float32) for k in TRIAL_VARS
-                },
-            }
+            return fresh_carry(
+                self.env,
+                jax.random.fold_in(key, 7),
+                self._agent0(params),
+                params["sim_train"],
+                self.st.trials,
+            )
 
         return jax.vmap(one)(seed_keys)
 
@@ -494,27 +507,9 @@ class Program:
         Returns per-seed ``speed`` (m/s), ``collisions``, ``distance`` (m) and
         ``collisions_per_100m``."""
         import jax
-        import jax.numpy as jnp
 
         def start(key, agent):
-            obs, s = self.env.reset(jax.random.fold_in(key, 11), params["sim_test"])
-            return {
-                "agent": agent.replace(
-                    prev_valid=jnp.zeros((), bool), trace=jnp.zeros_like(agent.trace)
-                ),
-                "sim": s,
-                "reward": jnp.zeros((), jnp.float32),
-                "done": jnp.zeros((), bool),
-                "terminal": jnp.zeros((), bool),
-                "psi": psi(obs, params["sim_test"]),
-                "acc": {
-                    k: jnp.zeros((), jnp.float32)
-                    for k in ("steps", "reinf", "td2", "tdn", "dist", "speed", "sv", "sw", "coll")
-                },
-                "trial": jnp.zeros((), jnp.int32),
-                "steps": jnp.zeros((), jnp.int32),
-                "buffer": {},
-            }
+            return fresh_carry(self.env, jax.random.fold_in(key, 11), agent, params["sim_test"])
 
         ev = jax.vmap(start)(keys, carry["agent"])
         ev = self._eval_run(ev, keys, params)
@@ -864,25 +859,9 @@ def trajectory(prog: Program, agent, params, sim_key: str, key, n_steps: int, le
     import jax
     import jax.numpy as jnp
 
-    def start():
-        obs, s = prog.env.reset(jax.random.fold_in(key, 3), params[sim_key])
-        return {
-            "agent": agent,
-            "sim": s,
-            "reward": jnp.zeros((), jnp.float32),
-            "done": jnp.zeros((), bool),
-            "terminal": jnp.zeros((), bool),
-            "psi": psi(obs, params[sim_key]),
-            "acc": {
-                k: jnp.zeros((), jnp.float32)
-                for k in ("steps", "reinf", "td2", "tdn", "dist", "speed", "sv", "sw", "coll")
-            },
-            "trial": jnp.zeros((), jnp.int32),
-            "steps": jnp.zeros((), jnp.int32),
-            "buffer": {},
-        }
-
-    c = jax.tree.map(lambda x: x[None], start())
+    c = jax.tree.map(
+        lambda x: x[None], fresh_carry(prog.env, jax.random.fold_in(key, 3), agent, params[sim_key])
+    )
     keys = key[None]
 
     @jax.jit
