@@ -87,7 +87,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "x_max": None,
     },
     "reward": {"collision": -100.0},  # eq. 17-18 and r_final
-    "criterion": {"speed": 0.15, "collisions_per_100m": 1.0},
+    # [decision] calibrated against the hand-coded wanderer of sim.render (0.41-0.46 m/s and
+    # 0-6.4 collisions per 100 m in the training world; 1.7-57 in the test world, 8 seeds)
+    "criterion": {"speed": 0.1, "collisions_per_100m": 5.0},
     "run": {
         "seeds": 16,
         "trials": 1000,
