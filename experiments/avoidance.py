@@ -962,7 +962,9 @@ def write_plots(out: Path, cfg: dict, arrays: dict, run: dict, log=print) -> Non
     ]:
         render.plot_world(ax, w)
         render.plot_trajectory(ax, p, col)
-        ax.plot([], [], "x", color="tab:red", label=f"collisions ({int(col.sum())})")
+        ax.plot(
+            [], [], "x", color="tab:red", label=f"robot centre at a collision ({int(col.sum())})"
+        )
         ax.set_title(f"{title}: 60 s")
         ax.legend(fontsize=7, loc="upper right")
     fig.savefig(pdir / "fig5_trajectories.png", dpi=110)
