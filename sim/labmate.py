@@ -391,9 +391,15 @@ def orient_pose(key, pose, collided, params: SimParams, config: SimConfig):
         pivot = pose[:2] - bk * u
         disc = jnp.min(jnp.where(w.valid, g.point_segment_distance(pivot, a, b), jnp.inf))
         swept = clearance(pose, params, offset=-0.5 * bk, extra_length=0.5 * jnp.abs(bk))
-        return (swept > 0.0) & (disc >= rc + params.orient_margin), pivot
+        path = swept > 0.0
+        return path & (disc >= rc + params.orient_margin), path & (disc > rc), pivot
 
-    ok_b, pivots = jax.vmap(feasible)(backs)
+    ok_margin, ok_tight, pivots = jax.vmap(feasible)(backs)
+    # [decision] a robot flush against a wall may have no pivot with the full margin (backing
+    # up along its heading does not move it away from a side wall); then accept a pivot
+    # where turning on the spot is merely free (disc > circumscribed radius), rather than
+    # leave it trapped in a loop of one-step trials
+    ok_b = jnp.where(jnp.any(ok_margin), ok_margin, ok_tight)
     any_b = jnp.any(ok_b)
     ib = jnp.argmax(ok_b)
     backup = jnp.where(any_b, backs[ib], 0.0)

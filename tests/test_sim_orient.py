@@ -61,12 +61,31 @@ def test_orientation_after_collisions_on_many_random_starts():
         assert ok.mean() >= 0.98, ok.mean()
         end_clear, d = check_paths(p, poses, new)
         margin = float(p.orient_margin)
-        assert np.all(end_clear[ok] >= margin - 1e-4)
+        # collision-free everywhere; the full margin except where only a tight pivot exists
+        assert np.all(end_clear[ok] > 0.0)
+        assert np.mean(end_clear[ok] >= margin - 1e-4) > 0.95
         assert np.all(d[ok] >= float(p.trigger_dist) + margin - 1e-4)
         # no feasible motion: it stays where it was (collision-free)
         np.testing.assert_allclose(np.asarray(new)[~ok], np.asarray(poses)[~ok], atol=1e-6)
         # "facing free space": most reorientations see >= free_dist on all front sonars
         assert np.mean(np.all(d[ok] >= float(p.free_dist), axis=1)) > 0.8
+
+
+def test_robot_flush_against_a_wall_is_not_trapped():
+    """Regression: a training run left a robot at (0.38, 9.43) facing west, 0.57 m below the
+    top wall and with its bumper at the left wall. No back-up along its heading gives a pivot
+    with the full margin (the side wall stays 0.57 m away < circumscribed radius + margin), so
+    the behaviour kept it in place and every following trial was one step long."""
+    cfg = sim.SimConfig()
+    p = sim.make_params(sim.training_world())
+    start = jnp.array([[0.38, 9.43, math.pi]], jnp.float32)
+    assert float(_clear(start, p)[0]) < 0.01  # touching the wall
+    new, ok, backup, turn = _orient(jax.random.split(jax.random.key(0), 1), start,
+                                    jnp.array(True), p, cfg)
+    assert bool(ok[0]) and float(backup[0]) > 0.0
+    end_clear, d = check_paths(p, start, new)
+    assert end_clear[0] > 0.0
+    assert np.all(d[0] >= float(p.trigger_dist) + float(p.orient_margin) - 1e-4)
 
 
 def test_orientation_after_real_collisions_is_not_retriggered():
