@@ -139,7 +139,7 @@ class DCSParams:
 
     def validate(self) -> DCSParams:
         """Re-check every field (outside jit). Returns ``self``."""
-        _validate_fields(self, "DCSParams")
+        validate_fields(self, "DCSParams")
         return self
 
 
@@ -147,7 +147,8 @@ def _field_names(cls) -> list[str]:
     return [f.name for f in dataclasses.fields(cls)]
 
 
-def _validate_fields(obj, where: str) -> None:
+def validate_fields(obj, where: str) -> None:
+    """Check every field listed in ``type(obj)._RANGES`` (lo, hi, lo_open, hi_open)."""
     for name, (lo, hi, lo_open, hi_open) in type(obj)._RANGES.items():
         check_real(
             f"{where}.{name}", getattr(obj, name), lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open
@@ -159,7 +160,7 @@ def _create_params(cls, where: str, values: Mapping[str, Any]):
 
     check_keys(where, values.keys(), _field_names(cls))
     obj = cls(**values)
-    _validate_fields(obj, where)
+    validate_fields(obj, where)
     return jax.tree.map(lambda v: jnp.asarray(v, jnp.float32), obj)
 
 

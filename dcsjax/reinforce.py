@@ -46,7 +46,7 @@ import optax
 
 from dcsjax import network as net
 from dcsjax.fuzzy import FuzzyRule, rules_to_network
-from dcsjax.validation import ConfigError, check_choice, check_int, check_keys, check_real
+from dcsjax.validation import ConfigError, check_choice, check_int, check_keys
 
 LEAVES = ("mu", "sigma", "value")
 
@@ -95,15 +95,7 @@ class ReinforceParams:
 
     def validate_and_convert(self) -> ReinforceParams:
         self.dcs.validate()
-        for name, (lo, hi, lo_open, hi_open) in self._RANGES.items():
-            check_real(
-                f"ReinforceParams.{name}",
-                getattr(self, name),
-                lo=lo,
-                hi=hi,
-                lo_open=lo_open,
-                hi_open=hi_open,
-            )
+        net.validate_fields(self, "ReinforceParams")
         if np.any(np.asarray(self.sigma_max) <= np.asarray(self.sigma_min)):
             raise ConfigError("ReinforceParams.sigma_max must be > sigma_min")
         return jax.tree.map(lambda v: jnp.asarray(v, jnp.float32), self)
