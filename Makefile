@@ -27,8 +27,10 @@ demo: $(VENV)/.installed
 dcs-demo: $(VENV)/.installed
 	$(BIN)/python -m experiments.dcs_demo --out runs/dcs-demo --overwrite
 
+# A larger stack for XLA's compiler (a deep compile once segfaulted on the default 8 MB).
 test: $(VENV)/.installed-test
 	$(BIN)/python -m ruff check .
+	ulimit -s unlimited 2>/dev/null || ulimit -s 65536 2>/dev/null || true; \
 	$(BIN)/python -m pytest -q
 
 lint: $(VENV)/.installed-test

@@ -29,6 +29,9 @@ import numpy as np
 
 from dcsjax.validation import ConfigError
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
 
 class ResultsError(ConfigError):
     """A results or checkpoint file is missing, truncated or fails its integrity check."""
@@ -39,6 +42,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
