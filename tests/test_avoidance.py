@@ -180,6 +180,12 @@ def test_command_writes_a_loadable_dataset(tmp_path, capsys):
     text = A.explain(out, 1)
     assert "R0: IF s0≈" in text and "(σ=" in text
     capsys.readouterr()
+    # The summary table reports what the dataset holds.
+    from experiments import summarize_runs
+
+    assert summarize_runs.main([str(out)]) == 0
+    rows = [ln for ln in capsys.readouterr().out.splitlines() if "| 2 × 6 |" in ln]
+    assert len(rows) == 1 and f"| {100 * ds.learned.values.mean():.0f} % [" in rows[0]
     # A truncated results file is refused with a message.
     (out / "results.npz").write_bytes((out / "results.npz").read_bytes()[:100])
     with pytest.raises(R.ResultsError, match="integrity"):
