@@ -1,6 +1,6 @@
 """Topology checks: is the learned lateral structure a perfectly topology preserving map?
 
-Host-side (NumPy/SciPy) analysis of a trained network. The reference is Martinetz's *induced
+Host-side (NumPy/SciPy) analysis of a trained network. The reference is the *induced
 Delaunay graph*: the set of pairs ``{bmu(x), second(x)}`` observed on a dense sample ``x`` of the
 data manifold, for the network's final centers. A PTPM (paper §2.1) has exactly these edges.
 """

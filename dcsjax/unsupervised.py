@@ -1,6 +1,7 @@
 """Unsupervised DCS: growing vector quantization that learns a topology preserving map.
 
-Per stimulus ``x`` (paper §2.1–2.2, Fig. 2, after Martinetz's TRN and Fritzke's GCS):
+Per stimulus ``x`` (paper §2.1–2.2, Fig. 2, after topology representing networks and growing cell
+structures):
 
 1. forward pass: bmu and second (eq. 3);
 2. resource of the bmu += the quantization error ``‖x − e_bmu‖²`` (§2.4: "quantization error

@@ -60,7 +60,7 @@ def ray_segment_distance(p, u, a, b):
 
 
 def _clip_interval(lo, hi, c0, c1):
-    """Liang-Barsky: intersect ``[lo, hi]`` with ``{t : c0 + c1 t >= 0}`` (elementwise)."""
+    """Parametric clipping: intersect ``[lo, hi]`` with ``{t : c0 + c1 t >= 0}`` (elementwise)."""
     pos = c1 > 0.0
     neg = c1 < 0.0
     safe = jnp.where(c1 == 0.0, 1.0, c1)
@@ -79,7 +79,7 @@ def wedge_segment_distance(p, direction, half_angle, a, b, include_ray=True):
     The wedge (a sonar cone) has its apex at ``p``, axis angle ``direction`` and half-opening
     ``half_angle`` (``0 <= half_angle < pi/2``); it is unbounded in range. The part of a segment
     inside the (convex) wedge is one sub-segment ``t in [lo, hi]``, found by clipping the
-    segment's parameter against the wedge's three half-planes (Liang-Barsky); the distance is
+    segment's parameter against the wedge's three half-planes (parametric clipping); the distance is
     then the point-to-sub-segment distance. ``half_angle = 0`` (an idealized beam) degenerates
     to a ray cast, which is also taken as an upper bound for every width (the axis lies in the
     wedge), so the result is exact for both. Returns ``f32[...]``, ``+inf`` where the segment

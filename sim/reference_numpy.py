@@ -65,7 +65,7 @@ def wedge_seg(p, ang, half, a, b):
 
 
 def box_seg(hx, hy, a, b):
-    """Box-segment distance; intersection by Liang-Barsky slab clipping (the JAX version uses
+    """Box-segment distance; intersection by parametric slab clipping (the JAX version uses
     a separating-axis test, so the two are independent)."""
     ab = b - a
     lo = np.zeros(len(a))

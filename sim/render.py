@@ -89,7 +89,7 @@ def plot_trajectory(ax, poses, collisions=None, *, color="tab:green"):
 
 
 def wander_policy(readings, params: SimParams):
-    """A hand-coded Braitenberg-style wanderer (only for pictures and smoke runs)."""
+    """A hand-coded reactive wanderer (only for pictures and smoke runs)."""
     front = readings[:4]
     v = params.v_max * jnp.clip((jnp.min(front) - 0.3) / 1.0, 0.1, 1.0)
     turn = (front[0] + 0.5 * front[1]) - (front[3] + 0.5 * front[2])
