@@ -628,6 +628,8 @@ def train(cfg: dict, out: Path, resume: bool = False, log=print, stop_after_chun
     old = signal.signal(signal.SIGINT, on_sigint)
     try:
         chunk = chunk0
+        if int(np.asarray(carry["trial"]).min()) >= st.trials:
+            chunk = n_chunks_max + 1  # resumed a finished run: nothing left to train
         while chunk < n_chunks_max:
             t0 = time.perf_counter()
             carry = prog.chunk(
@@ -673,7 +675,8 @@ def train(cfg: dict, out: Path, resume: bool = False, log=print, stop_after_chun
             if stop_after_chunks is not None and chunk - chunk0 >= stop_after_chunks:
                 raise Stop
         else:
-            log(f"warning: stopped at run.max_steps = {max_steps} before every seed finished")
+            if chunk == n_chunks_max:
+                log(f"warning: stopped at run.max_steps = {max_steps} before every seed finished")
     finally:
         signal.signal(signal.SIGINT, old)
     wall = time.perf_counter() - t_start

@@ -140,6 +140,11 @@ def test_resume_is_bit_identical(tmp_path):
     assert full["evals"] == resumed["evals"]
     for x, y in zip(jax.tree.leaves(full["carry"]), jax.tree.leaves(resumed["carry"])):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    # Resuming a finished run changes nothing (e.g. killed after the last checkpoint).
+    again = A.train(cfg, a, resume=True, log=lambda m: None)
+    assert again["evals"] == full["evals"]
+    for x, y in zip(jax.tree.leaves(full["carry"]), jax.tree.leaves(again["carry"])):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     # The trial records are real: every seed finished its 6 trials with >= 1 step each.
     steps = np.asarray(full["carry"]["buffer"]["steps"])
     assert np.all(steps >= 1) and np.all(np.asarray(full["carry"]["trial"]) == 6)
