@@ -514,7 +514,8 @@ def insert_error_driven(
     ``l`` with the largest resource, ``γ = τ_n/(τ_n + τ_l)``, new unit ``r`` at
     ``e_l + γ(e_n − e_l)`` with outputs interpolated the same way; resources split
     ``Δτ_l = ½(1−γ)τ_l``, ``Δτ_n = ½γτ_n``, ``τ_r = Δτ_l + Δτ_n``; connect ``r–l``, ``r–n``
-    and cut ``l–n``. A no-op when ``l`` has no neighbour or the network is full.
+    and cut ``l–n``. A no-op when ``l`` has no neighbour or the network is full. Neighbours
+    count in either direction of ``C`` **[decision]**.
     """
     n_units = state.active.shape[-1]
     idx = jnp.arange(n_units)

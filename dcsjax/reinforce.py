@@ -24,7 +24,8 @@ Learning, at time ``t`` (with the **time alignment** made explicit): the reinfor
   (tested against ``jax.grad``).
 * All three go through one ``optax`` transformation (SGD by default) as gradients of the
   negated objective; each leaf's update is scaled by its traced rate (β, β_μ, β_σ).
-* Resource of the unit that was bmu at ``s_{t−1}`` += ``δ²`` (the squared TD error, §3.2);
+* Resource of the unit that was bmu at ``s_{t−1}`` += ``δ²`` (the squared TD error, §3.2;
+  charged to the state δ judges **[decision]**);
   Hebbian (eq. 4) and error-modulated Kohonen (eq. 15) at ``s_t``; error-driven insertion every
   ``insert_interval`` steps and distance-driven insertion at ``s_t`` (outputs continuous), up to
   ``n_max`` units.
