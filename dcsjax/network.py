@@ -284,8 +284,12 @@ def best_two(state: DCSState, sqdist: Array) -> tuple[Array, Array, Array, Array
     if masked.shape[-1] == 1:
         bmu = jnp.zeros((), jnp.int32)
         return bmu, bmu, jnp.zeros((), bool), state.active[0]
-    neg, idx = jax.lax.top_k(-masked, 2)
-    return idx[0], idx[1], jnp.isfinite(neg[1]), jnp.isfinite(neg[0])
+    # two argmins, not lax.top_k: same result (first index on ties), and top_k is the
+    # slowest op of a controller step under vmap on CPU (measured: ~30 % of the step)
+    bmu = jnp.argmin(masked).astype(jnp.int32)
+    rest = masked.at[bmu].set(jnp.inf)
+    second = jnp.argmin(rest).astype(jnp.int32)
+    return bmu, second, jnp.isfinite(rest[second]), jnp.isfinite(masked[bmu])
 
 
 def neighbourhood(state: DCSState, unit: Array) -> Array:
