@@ -544,6 +544,17 @@ def insert_error_driven(
     return new.replace(lateral=lat, resource=res), ins
 
 
+def insertion_due(step: Array, interval: Array) -> Array:
+    """Whether error-driven insertion is tried at ``step``: every ``interval`` (>= 1) steps,
+    as the λ of growing cell structures."""
+    return (step % jnp.maximum(interval, 1.0).astype(jnp.int32)) == 0
+
+
+def unit_mask(active: Array, leaf: Array) -> Array:
+    """``active`` broadcast against an output leaf with leading unit axis (as its dtype)."""
+    return active.reshape(active.shape + (1,) * (leaf.ndim - 1)).astype(leaf.dtype)
+
+
 def undirected_edges(state: DCSState, mode: str = "mutual") -> np.ndarray:
     """Active undirected edges ``{i, j}`` as an ``[E, 2]`` NumPy array with ``i < j``
     (host-side helper for analysis and plots).

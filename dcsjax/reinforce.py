@@ -269,10 +269,8 @@ class ReinforceDCS:
         grads = {"mu": -delta * e_mu, "sigma": -delta * e_sigma, "value": -delta * state.trace}
         upd, opt_state = self.optimizer.update(grads, state.opt_state, n0.outputs)
         rates = {"mu": p.beta_mu, "sigma": p.beta_sigma, "value": p.beta}
-        mask = n0.active
         outputs = {
-            k: n0.outputs[k] + rates[k] * upd[k] * (mask[:, None] if upd[k].ndim == 2 else mask)
-            for k in LEAVES
+            k: n0.outputs[k] + rates[k] * upd[k] * net.unit_mask(n0.active, upd[k]) for k in LEAVES
         }
         n1 = _floor_sigma(n0.replace(outputs=outputs), p.sigma_min)
         # ---- resource (squared TD error) at the unit that was bmu at s_{t−1} ----
@@ -292,8 +290,7 @@ class ReinforceDCS:
         n1 = net.hebbian(n1, fwd, p.dcs, do=accept)
         n1 = net.kohonen(n1, obs, fwd, p.dcs, self.kohonen, do=accept)
         # ---- growth ----
-        interval = jnp.maximum(p.insert_interval, 1.0).astype(jnp.int32)
-        try_err = accept & ((state.step % interval) == 0)
+        try_err = accept & net.insertion_due(state.step, p.insert_interval)
         n1, ins_e = net.insert_error_driven(n1, p.dcs, do=try_err)
         n1, ins_d = net.insert_distance_driven(n1, obs, fwd, p.dcs, do=accept & ~ins_e.inserted)
         new_net = _floor_sigma(n1, p.sigma_min)

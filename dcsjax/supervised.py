@@ -117,7 +117,7 @@ class Supervised:
         sq_err = 2.0 * half_sq
         direction, opt_state = self.optimizer.update(grads, state.opt_state, n.outputs)
         outputs = jax.tree.map(
-            lambda o, u: o + params.learning_rate * u * _unit_mask(n.active, o),
+            lambda o, u: o + params.learning_rate * u * net.unit_mask(n.active, o),
             n.outputs,
             direction,
         )
@@ -126,8 +126,9 @@ class Supervised:
         n = net.hebbian(n, fwd, p)
         n = net.kohonen(n, x, fwd, p, self.kohonen)
 
-        try_err = (state.step % jnp.maximum(params.insert_interval, 1.0).astype(jnp.int32)) == 0
-        n, ins = net.insert_error_driven(n, p, do=try_err)
+        n, ins = net.insert_error_driven(
+            n, p, do=net.insertion_due(state.step, params.insert_interval)
+        )
         fwd2 = net.forward(n, x, p)
         far = (fwd2.rbf_bmu < p.act_threshold) | ~fwd2.any_active
         # [decision] supervised distance-driven insertion stores the sample itself (one-shot).
@@ -148,7 +149,3 @@ class Supervised:
     def predict(self, state: SupervisedState, xs: jax.Array, params: SupervisedParams):
         """Network outputs at a batch of inputs ``xs[B, D]`` → ``[B, *shape]``."""
         return jax.vmap(lambda x: net.predict(state.net, x, params.dcs)[self.output])(xs)
-
-
-def _unit_mask(active: jax.Array, leaf: jax.Array) -> jax.Array:
-    return active.reshape(active.shape + (1,) * (leaf.ndim - 1)).astype(leaf.dtype)

@@ -74,8 +74,9 @@ class VectorQuantizer:
         n = net.accumulate_resource(n, fwd.bmu, qe, p)
         n = net.hebbian(n, fwd, p)
         n = net.kohonen(n, x, fwd, p, self.kohonen)
-        interval = jnp.maximum(params.insert_interval, 1.0).astype(jnp.int32)
-        n, ins = net.insert_error_driven(n, p, do=(state.step % interval) == 0)
+        n, ins = net.insert_error_driven(
+            n, p, do=net.insertion_due(state.step, params.insert_interval)
+        )
         n, _ = net.insert_distance_driven(n, x, net.forward(n, x, p), p, do=~ins.inserted)
         return VQState(net=n, step=state.step + 1), qe
 

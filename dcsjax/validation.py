@@ -12,7 +12,7 @@ element is checked.
 from __future__ import annotations
 
 import difflib
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -116,11 +116,3 @@ def check_shape(name: str, value: Any, shape: tuple[int | None, ...]) -> np.ndar
     if not np.all(np.isfinite(arr)):
         raise ConfigError(f"{name} contains non-finite values")
     return arr
-
-
-def check_mapping(name: str, value: Any) -> Mapping:
-    if not isinstance(value, Mapping):
-        raise ConfigError(
-            f"{name} has the wrong type: expected a mapping, got {type(value).__name__}"
-        )
-    return value
