@@ -141,35 +141,140 @@ def load_checkpoint(path: Path, template: Any) -> tuple[Any, dict]:
 # ---- results datasets ------------------------------------------------------------------------
 
 
-def load(path: str | Path):
-    """Load a results directory into an :class:`xarray.Dataset` (one call).
+def pad_last_axis(a: np.ndarray, n: int) -> np.ndarray:
+    """Pad the last axis of ``a`` to ``n`` entries with a "missing" value: NaN for floats, -1
+    for integers, False for booleans (used for evaluation axes of different lengths)."""
+    a = np.asarray(a)
+    if a.shape[-1] >= n:
+        return a
+    fill = {"b": False, "i": -1, "u": 0}.get(a.dtype.kind, np.nan)
+    pad = np.full(a.shape[:-1] + (n - a.shape[-1],), fill, a.dtype)
+    return np.concatenate([a, pad], axis=-1)
 
-    Variables carry their dims (e.g. ``collided(seed, trial)``, ``learned(seed)``,
-    ``eval_speed(seed, eval)``); ``ds.attrs`` hold the resolved config (as JSON text under
-    ``config``), the package version, the code's git commit and the JAX version.
-    """
-    import xarray as xr
 
+def _result_dirs(path) -> list[Path]:
+    """A results directory, a sweep directory holding ``part-I-of-N/`` parts, or a list."""
+    if isinstance(path, list | tuple):
+        return [d for p in path for d in _result_dirs(p)]
     path = Path(path)
     if not path.is_dir():
         raise ResultsError(f"{path} is not a results directory")
-    arrays, meta = load_arrays(path / "results")
-    data_vars, coords = {}, {}
-    for name, dims in meta["dims"].items():
-        if name not in arrays:
-            raise ResultsError(f"{path}/results.npz lacks variable {name!r}")
-        target = coords if name in meta.get("coords", []) else data_vars
-        target[name] = (tuple(dims), arrays[name], meta.get("var_attrs", {}).get(name, {}))
-    ds = xr.Dataset(data_vars=data_vars, coords=coords)
+    if (path / "results.json").exists() or (path / "results.npz").exists():
+        return [path]
+    parts = sorted(path.glob("part-*-of-*"))
+    if not parts:
+        raise ResultsError(
+            f"{path} holds no results (no results.npz, no part-I-of-N/ directories); "
+            "did the run finish?"
+        )
+    return parts
+
+
+def _read_config(path: Path) -> dict:
     cfg_file = path / "config.json"
+    if not cfg_file.exists():
+        return {}
+    try:
+        return json.loads(cfg_file.read_text())
+    except json.JSONDecodeError as e:
+        raise ResultsError(f"{cfg_file} is not valid JSON: {e}") from None
+
+
+def load(path):
+    """Load results into an :class:`xarray.Dataset` (one call).
+
+    ``path`` is a results directory of ``experiments.avoidance`` — variables carry their dims,
+    e.g. ``collided(seed, trial)``, ``learned(seed)``, ``eval_speed(seed, eval)`` — or of
+    ``experiments.sweep``, whose variables get one leading dim per grid axis
+    (``learned(beta_mu, beta_sigma, seed)``, coordinates holding the grid values). A sweep split
+    into parts (``--part I/N`` or ``--distributed``) is merged: pass the sweep's ``--out``
+    (holding ``part-I-of-N/``) or a list of part directories; a missing or repeated grid point
+    is an error. ``ds.attrs`` hold the resolved config (JSON text under ``config``), the
+    package version, the code's git commit and the JAX version; a sweep adds ``grid_axes``.
+    """
+    import xarray as xr
+
+    dirs = _result_dirs(path)
+    loaded = []
+    for d in dirs:
+        arrays, meta = load_arrays(d / "results")
+        for name in meta["dims"]:
+            if name not in arrays:
+                raise ResultsError(f"{d}/results.npz lacks variable {name!r}")
+        loaded.append((d, arrays, meta, _read_config(d)))
+    sweeps = [json.loads(m.get("attrs", {}).get("sweep", "null")) for _, _, m, _ in loaded]
+    if sweeps[0] is None:
+        if len(loaded) > 1:
+            raise ResultsError(f"{[str(d) for d in dirs]}: only sweep parts can be merged")
+        d, arrays, meta, cfg = loaded[0]
+        return _dataset(xr, arrays, meta["dims"], meta, cfg)
+    arrays, dims, meta, cfg = _merge_sweep(loaded, sweeps)
+    return _dataset(xr, arrays, dims, meta, cfg)
+
+
+def _dataset(xr, arrays, dims, meta, cfg):
+    data_vars, coords = {}, {}
+    for name, d in dims.items():
+        target = coords if name in meta.get("coords", []) else data_vars
+        target[name] = (tuple(d), arrays[name], meta.get("var_attrs", {}).get(name, {}))
+    ds = xr.Dataset(data_vars=data_vars, coords=coords)
     attrs = dict(meta.get("attrs", {}))
-    if cfg_file.exists():
-        try:
-            cfg = json.loads(cfg_file.read_text())
-        except json.JSONDecodeError as e:
-            raise ResultsError(f"{cfg_file} is not valid JSON: {e}") from None
+    if cfg:
         attrs["config"] = json.dumps(cfg.get("config", cfg))
         for k, v in cfg.get("provenance", {}).items():
             attrs[k] = v if isinstance(v, str | int | float) else json.dumps(v)
     ds.attrs.update(attrs)
     return ds
+
+
+def _merge_sweep(loaded, sweeps):
+    """Concatenate sweep parts along their grid points and unstack them into grid dims."""
+    first = sweeps[0]
+    cfg0 = loaded[0][3].get("config")
+    for (d, _, _, cfg), sw in zip(loaded, sweeps):
+        if sw is None or sw["axes"] != first["axes"] or sw["n_points"] != first["n_points"]:
+            raise ResultsError(f"{d} is not a part of the same sweep as {loaded[0][0]}")
+        if cfg.get("config") != cfg0:
+            raise ResultsError(f"{d} was run with a different configuration than {loaded[0][0]}")
+    points = np.concatenate([a["point"] for _, a, _, _ in loaded])
+    n_points = first["n_points"]
+    seen = np.bincount(points, minlength=n_points)
+    if (seen > 1).any():
+        raise ResultsError(f"grid points {np.flatnonzero(seen > 1).tolist()} appear twice")
+    if (seen == 0).any():
+        missing = np.flatnonzero(seen == 0).tolist()
+        parts = sorted({tuple(s["part"]) for s in sweeps})
+        raise ResultsError(
+            f"the sweep has {n_points} grid points but {len(missing)} are missing "
+            f"({missing[:10]}{' ...' if len(missing) > 10 else ''}); parts found: "
+            f"{', '.join(f'{i}/{n}' for i, n in parts)}"
+        )
+    order = np.argsort(points)
+    meta = loaded[0][2]
+    n_eval = max(a["eval"].size for _, a, _, _ in loaded)
+    axes = first["axes"]
+    shape = tuple(len(ax["values"]) for ax in axes)
+    arrays, dims = {}, {}
+    for name, d in meta["dims"].items():
+        if d[0] != "point" or name == "point":
+            continue
+        parts = [a[name] for _, a, _, _ in loaded]
+        if "eval" in d:
+            parts = [pad_last_axis(x, n_eval) for x in parts]
+        x = np.concatenate(parts, axis=0)[order]
+        arrays[name] = x.reshape(shape + x.shape[1:])
+        dims[name] = [ax["name"] for ax in axes] + list(d[1:])
+    for ax in axes:
+        arrays[ax["name"]] = np.asarray(ax["values"])
+        dims[ax["name"]] = [ax["name"]]
+    arrays["seed"] = loaded[0][1]["seed"]
+    arrays["trial"] = loaded[0][1]["trial"]
+    arrays["eval"] = np.arange(n_eval)
+    for c in ("seed", "trial", "eval"):
+        dims[c] = [c]
+    attrs = dict(meta.get("attrs", {}))
+    attrs["sweep"] = json.dumps(dict(first, part=[0, 1], points=list(range(n_points))))
+    attrs["parts"] = json.dumps([str(d) for d, _, _, _ in loaded])
+    attrs["grid_axes"] = json.dumps([ax["name"] for ax in axes])
+    coords = [ax["name"] for ax in axes] + ["seed", "trial", "eval"]
+    return arrays, dims, dict(meta, attrs=attrs, coords=coords), loaded[0][3]

@@ -139,8 +139,9 @@ def _parse_value(text: str):
         return text  # a bare string, e.g. sonar=ideal
 
 
-def apply_setting(cfg: dict, key: str, value) -> None:
-    """Set ``section.key`` or a bare paper-symbol key (``beta_mu``) to ``value``."""
+def resolve_key(key: str) -> tuple[str, str]:
+    """``section.key`` or a bare paper-symbol key (``beta_mu``) → ``(section, key)``; an unknown
+    key raises :class:`ConfigError` with a "did you mean"."""
     from dcsjax.validation import ConfigError
 
     if "." in key:
@@ -153,13 +154,18 @@ def apply_setting(cfg: dict, key: str, value) -> None:
             hint = difflib.get_close_matches(k, list(DEFAULTS[sec]), n=1)
             extra = f"; did you mean '{sec}.{hint[0]}'?" if hint else ""
             raise ConfigError(f"unknown config key {key!r}{extra}")
-    else:
-        keys = _all_keys()
-        if key not in keys:
-            hint = difflib.get_close_matches(key, list(keys), n=1)
-            extra = f"; did you mean {hint[0]!r}?" if hint else ""
-            raise ConfigError(f"unknown config key {key!r}{extra}")
-        sec, k = keys[key]
+        return sec, k
+    keys = _all_keys()
+    if key not in keys:
+        hint = difflib.get_close_matches(key, list(keys), n=1)
+        extra = f"; did you mean {hint[0]!r}?" if hint else ""
+        raise ConfigError(f"unknown config key {key!r}{extra}")
+    return keys[key]
+
+
+def apply_setting(cfg: dict, key: str, value) -> None:
+    """Set ``section.key`` or a bare paper-symbol key (``beta_mu``) to ``value``."""
+    sec, k = resolve_key(key)
     cfg[sec][k] = value
 
 
@@ -232,6 +238,13 @@ class Static:
     n_max: int
     kohonen: str
     max_segments: int
+    # [decision] False: one set of hyper-parameters shared by every seed (broadcast, in_axes
+    # None). True: every leaf of the traced parameters has a leading run axis (a sweep: grid
+    # points x seeds flattened into one batch), vmapped with in_axes 0.
+    batched: bool = False
+    # > 1: the run axis is split over this many local devices with ``jax.shard_map``; each
+    # device runs its own slice (no communication: runs are independent).
+    n_devices: int = 1
 
 
 def static_of(cfg: dict) -> Static:
@@ -359,10 +372,43 @@ class Program:
         from dcsjax.reinforce import ReinforceDCS
 
         self.st = st
+        self.p_ax = 0 if st.batched else None  # vmap axis of the traced parameters
         self.ctl = ReinforceDCS(n_max=st.n_max, obs_dim=8, action_dim=2, kohonen=st.kohonen)
         self.env = sim.LabmateEnv(sim.SimConfig(max_segments=st.max_segments))
-        self.chunk = jax.jit(self._chunk, static_argnames=("sim_key", "n_steps", "learn", "record"))
-        self.init = jax.jit(self._init)
+        self._chunks: dict = {}
+        self.init = jax.jit(self._sharded(self._init, n_args=2))
+
+    def _sharded(self, fn, n_args: int):
+        """``fn(*run_batched_args, params)`` split over ``st.n_devices`` local devices along the
+        run axis with ``jax.shard_map`` (identity for one device). Every argument but the last
+        has a leading run axis; ``params`` has one too when ``st.batched``."""
+        if self.st.n_devices <= 1:
+            return fn
+        import jax
+        from jax.sharding import Mesh
+        from jax.sharding import PartitionSpec as P
+
+        mesh = Mesh(np.array(jax.local_devices()[: self.st.n_devices]), ("runs",))
+        p_spec = P("runs") if self.st.batched else P()
+        return jax.shard_map(
+            fn,
+            mesh=mesh,
+            in_specs=(P("runs"),) * (n_args - 1) + (p_spec,),
+            out_specs=P("runs"),
+            check_vma=False,
+        )
+
+    def chunk(self, carry, keys, params, sim_key: str, n_steps: int, learn: bool, record: bool):
+        """``n_steps`` loop iterations for every run (one compiled program per static choice)."""
+        import jax
+
+        k = (sim_key, n_steps, learn, record)
+        if k not in self._chunks:
+            f = functools.partial(
+                self._chunk, sim_key=sim_key, n_steps=n_steps, learn=learn, record=record
+            )
+            self._chunks[k] = jax.jit(self._sharded(f, n_args=3))
+        return self._chunks[k](carry, keys, params)
 
     # ---- state ------------------------------------------------------------------------------
 
@@ -387,19 +433,14 @@ class Program:
         return self.ctl.init(state=st)
 
     def _init(self, seed_keys, params):
-        """Per-seed initial carry (vmapped over seeds)."""
+        """Per-run initial carry (vmapped over runs)."""
         import jax
 
-        def one(key):
-            return fresh_carry(
-                self.env,
-                jax.random.fold_in(key, 7),
-                self._agent0(params),
-                params["sim_train"],
-                self.st.trials,
-            )
+        def one(key, p):
+            k = jax.random.fold_in(key, 7)
+            return fresh_carry(self.env, k, self._agent0(p), p["sim_train"], self.st.trials)
 
-        return jax.vmap(one)(seed_keys)
+        return jax.vmap(one, in_axes=(0, self.p_ax))(seed_keys, params)
 
     # ---- one chunk of loop iterations over all seeds -------------------------------------------
 
@@ -410,7 +451,7 @@ class Program:
 
         import sim as simlib
 
-        ctl, env, target = self.ctl, self.env, self.st.trials
+        ctl, env, target, p_ax = self.ctl, self.env, self.st.trials, self.p_ax
         p_sim = params[sim_key]
         p_agent = params["agent"]
         n = keys.shape[0]
@@ -420,7 +461,7 @@ class Program:
             k_agent, k_env, k_or = k[:, 0], k[:, 1], k[:, 2]
             active = c["trial"] < target if record else jnp.ones((n,), bool)
             # 1. the agent sees s_t and r(t), learns from δ(t), draws u_t
-            agent, u, info = jax.vmap(ctl.step, in_axes=(0, 0, 0, 0, 0, 0, None, 0))(
+            agent, u, info = jax.vmap(ctl.step, in_axes=(0, 0, 0, 0, 0, 0, p_ax, 0))(
                 k_agent,
                 c["agent"],
                 c["sim"].readings,
@@ -461,19 +502,21 @@ class Program:
             trial = c["trial"] + (done & active).astype(jnp.int32)
             acc = jax.tree.map(lambda a: jnp.where(done, 0.0, a), acc)
             # 3. the simulator: drive (not done) or orientation behaviour (done)
-            lo = jnp.stack([p_sim.v_min, -p_sim.omega_max])
-            hi = jnp.stack([p_sim.v_max, p_sim.omega_max])
+            lo = jnp.stack([p_sim.v_min, -p_sim.omega_max], axis=-1)  # [2] or [runs, 2]
+            hi = jnp.stack([p_sim.v_max, p_sim.omega_max], axis=-1)
             u_exec = jnp.clip(u, lo, hi)  # clipping only for execution (eq. 10)
-            term, _, cinfo, _ = jax.vmap(env.step_core, in_axes=(0, 0, 0, None))(
+            term, _, cinfo, _ = jax.vmap(env.step_core, in_axes=(0, 0, 0, p_ax))(
                 k_env, c["sim"], u_exec, p_sim
             )
-            oriented, _ = simlib.orient_where(k_or, c["sim"], done, p_sim, env.config)
+            oriented, _ = simlib.orient_where(
+                k_or, c["sim"], done, p_sim, env.config, params_axis=p_ax
+            )
             new_sim = jax.tree.map(
                 lambda a, b: jnp.where(done.reshape((n,) + (1,) * (a.ndim - 1)), a, b),
                 oriented,
                 term,
             )
-            psi_new = jax.vmap(psi, in_axes=(0, None))(new_sim.readings, p_sim)
+            psi_new = jax.vmap(psi, in_axes=(0, p_ax))(new_sim.readings, p_sim)
             collision = cinfo["collision"] & ~done
             r = jnp.where(collision, params["reward"]["collision"], psi_new - c["psi"])
             r = jnp.where(done, 0.0, r)
@@ -506,56 +549,52 @@ class Program:
 
     def evaluate(self, carry, keys, params):
         """Frozen controllers in the test world for ``eval_steps`` steps from its start pose.
-        Returns per-seed ``speed`` (m/s), ``collisions``, ``distance`` (m) and
-        ``collisions_per_100m``."""
+        Returns per-run ``speed`` (m/s), ``collisions``, ``distance`` (m),
+        ``collisions_per_100m`` and ``meets`` (the learned criterion)."""
         import jax
 
-        def start(key, agent):
-            return fresh_carry(self.env, jax.random.fold_in(key, 11), agent, params["sim_test"])
+        if not hasattr(self, "_eval_jit"):
+            self._eval_jit = jax.jit(self._sharded(self._eval_run, n_args=3))
+        tot = self._eval_jit(carry["agent"], keys, params)
+        return self._finish_eval(tot, params)
 
-        ev = jax.vmap(start)(keys, carry["agent"])
-        ev = self._eval_run(ev, keys, params)
-        return ev
-
-    def _eval_run(self, ev, keys, params):
+    def _eval_run(self, agents, keys, params):
         import jax
         import jax.numpy as jnp
 
-        n_steps = self.st.eval_steps
-        if not hasattr(self, "_eval_jit"):
+        def start(key, agent, p):
+            return fresh_carry(self.env, jax.random.fold_in(key, 11), agent, p["sim_test"])
 
-            def run(ev, keys, params):
-                # count collisions/distance with an accumulator outside the trial records
-                def body(c, t):
-                    st, tot = c
-                    kt = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)
-                    st2 = self._chunk(st, kt, params, "sim_test", 1, False, False)
-                    coll = st2["terminal"] & ~st["done"]
-                    dist = st2["acc"]["dist"] - jnp.where(st["done"], 0.0, st["acc"]["dist"])
-                    tot = {
-                        "collisions": tot["collisions"] + coll.astype(jnp.float32),
-                        "distance": tot["distance"] + jnp.maximum(dist, 0.0),
-                        "steps": tot["steps"] + (~st["done"]).astype(jnp.float32),
-                    }
-                    return (st2, tot), None
+        ev = jax.vmap(start, in_axes=(0, 0, self.p_ax))(keys, agents, params)
 
-                z = jnp.zeros(keys.shape[0], jnp.float32)
-                (st, tot), _ = jax.lax.scan(
-                    lambda c, t: body(c, t),
-                    (ev, {"collisions": z, "distance": z, "steps": z}),
-                    jnp.arange(n_steps),
-                )
-                return tot
+        # count collisions/distance with an accumulator outside the trial records
+        def body(c, t):
+            st, tot = c
+            kt = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)
+            st2 = self._chunk(st, kt, params, "sim_test", 1, False, False)
+            coll = st2["terminal"] & ~st["done"]
+            dist = st2["acc"]["dist"] - jnp.where(st["done"], 0.0, st["acc"]["dist"])
+            tot = {
+                "collisions": tot["collisions"] + coll.astype(jnp.float32),
+                "distance": tot["distance"] + jnp.maximum(dist, 0.0),
+                "steps": tot["steps"] + (~st["done"]).astype(jnp.float32),
+            }
+            return (st2, tot), None
 
-            self._eval_jit = jax.jit(run)
-        tot = self._eval_jit(ev, keys, params)
+        z = jnp.zeros(keys.shape[0], jnp.float32)
+        (_, tot), _ = jax.lax.scan(
+            body, (ev, {"collisions": z, "distance": z, "steps": z}), jnp.arange(self.st.eval_steps)
+        )
+        return tot
+
+    def _finish_eval(self, tot, params):
         tot = {k: np.asarray(v) for k, v in tot.items()}
-        dt = float(params["sim_test"].dt)
+        dt = np.asarray(params["sim_test"].dt)  # a scalar, or per run in a sweep
         tot["speed"] = tot["distance"] / np.maximum(tot["steps"] * dt, 1e-9)
         tot["collisions_per_100m"] = 100.0 * tot["collisions"] / np.maximum(tot["distance"], 1.0)
         crit = params["criterion"]
-        tot["meets"] = (tot["speed"] >= float(crit["speed"])) & (
-            tot["collisions_per_100m"] <= float(crit["collisions_per_100m"])
+        tot["meets"] = (tot["speed"] >= np.asarray(crit["speed"])) & (
+            tot["collisions_per_100m"] <= np.asarray(crit["collisions_per_100m"])
         )
         return tot
 
@@ -583,24 +622,82 @@ class Stop(Exception):
     pass
 
 
-def train(cfg: dict, out: Path, resume: bool = False, log=print, stop_after_chunks=None) -> dict:
-    """Run (or resume) training; checkpoint after every chunk; return the final host arrays."""
+@dataclasses.dataclass
+class Job:
+    """One compiled batch of runs: ``n_real`` runs (the rest pads the batch to a multiple of the
+    device count and is dropped from the results), their keys and traced parameters."""
+
+    st: Static
+    params: Any
+    skeys: Any
+    n_real: int
+    ckpt: Path
+    label: str = ""
+
+
+def local_devices() -> int:
+    import jax
+
+    return jax.local_device_count()
+
+
+def pad_runs(tree, n_pad: int):
+    """Repeat the last run ``n_pad`` times along the leading axis (padding for sharding).
+    [decision] Padding runs duplicate the last real run, so checkpoints hold only the real runs
+    (``[:n_real]``) and a run can resume on a different number of devices."""
+    import jax
+    import jax.numpy as jnp
+
+    if n_pad == 0:
+        return tree
+    return jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], n_pad, 0)]), tree)
+
+
+def single_job(cfg: dict, out: Path, n_devices: int | None = None) -> Job:
+    """The job of ``python -m experiments.avoidance``: every seed shares one parameter set; the
+    seeds are split over the local devices (padded to a multiple of their number)."""
+    st = static_of(cfg)
+    n = st.n_seeds
+    n_dev = min(n_devices or local_devices(), n)
+    n_pad = -n % n_dev
+    st = dataclasses.replace(st, n_seeds=n + n_pad, n_devices=n_dev)
+    skeys = pad_runs(seed_keys(cfg["run"]["root_seed"], n), n_pad)
+    return Job(st, build_params(cfg), skeys, n, out / "checkpoint")
+
+
+def train(
+    cfg: dict,
+    out: Path,
+    resume: bool = False,
+    log=print,
+    stop_after_chunks=None,
+    job: Job | None = None,
+    check_cfg: dict | None = None,
+) -> dict:
+    """Run (or resume) training; checkpoint after every chunk; return the final host arrays.
+
+    ``job`` defaults to :func:`single_job`; a sweep passes its own (batched parameters, one per
+    memory part). ``check_cfg`` is what a checkpoint must have been written with (default
+    ``cfg``)."""
     import jax
 
     from dcsjax import results as R
 
-    st = static_of(cfg)
-    params = build_params(cfg)
+    job = job or single_job(cfg, out)
+    check_cfg = cfg if check_cfg is None else check_cfg
+    st, params, skeys, n_real = job.st, job.params, job.skeys, job.n_real
     prog = get_program(st)
-    skeys = seed_keys(cfg["run"]["root_seed"], st.n_seeds)
     max_steps = cfg["run"]["max_steps"] or st.trials * 201 + 1
     n_chunks_max = math.ceil(max_steps / st.chunk_steps)
-    ck = out / "checkpoint"
+    ck = job.ckpt
+    prefix = f"{job.label} " if job.label else ""
     evals: list[dict] = []
+    real = lambda tree: jax.tree.map(lambda x: x[:n_real], tree)  # noqa: E731
     if resume and ck.with_suffix(".json").exists():
-        template = jax.device_get(prog.init(skeys, params))
+        template = real(jax.device_get(prog.init(skeys, params)))
         carry, meta = R.load_checkpoint(ck, template)
-        if meta.get("config") != cfg:
+        carry = pad_runs(carry, st.n_seeds - n_real)
+        if meta.get("config") != check_cfg:
             raise R.ResultsError(
                 f"{out}: the checkpoint was written with a different configuration; resume with "
                 "the same options (the saved config is in config.json)"
@@ -608,7 +705,8 @@ def train(cfg: dict, out: Path, resume: bool = False, log=print, stop_after_chun
         chunk0 = meta["chunk"] + 1
         evals = meta["evals"]
         log(
-            f"resuming after chunk {meta['chunk']} ({meta['trials_min']} trials done on every seed)"
+            f"{prefix}resuming after chunk {meta['chunk']} ({meta['trials_min']} trials done on "
+            "every run)"
         )
     else:
         carry = prog.init(skeys, params)
@@ -628,7 +726,7 @@ def train(cfg: dict, out: Path, resume: bool = False, log=print, stop_after_chun
     old = signal.signal(signal.SIGINT, on_sigint)
     try:
         chunk = chunk0
-        if int(np.asarray(carry["trial"]).min()) >= st.trials:
+        if int(np.asarray(carry["trial"])[:n_real].min()) >= st.trials:
             chunk = n_chunks_max + 1  # resumed a finished run: nothing left to train
         while chunk < n_chunks_max:
             t0 = time.perf_counter()
@@ -641,31 +739,36 @@ def train(cfg: dict, out: Path, resume: bool = False, log=print, stop_after_chun
                 learn=True,
                 record=True,
             )
-            trials = np.asarray(carry["trial"])
+            trials = np.asarray(carry["trial"])[:n_real]
             ev = {"chunk": chunk, "trials": trials.tolist()}
             if st.eval_steps > 0:
                 e = prog.evaluate(carry, _chunk_keys(skeys, chunk, 1), params)
-                ev.update({k: np.asarray(v).tolist() for k, v in e.items()})
+                ev.update({k: np.asarray(v)[:n_real].tolist() for k, v in e.items()})
             evals.append(ev)
             dt = time.perf_counter() - t0
             steps_done += st.chunk_steps
-            div = np.asarray(carry["agent"].diverged)
-            meets = np.asarray(ev.get("meets", np.zeros(st.n_seeds, bool)))
-            learned_ever = np.zeros(st.n_seeds, bool)
+            div = np.asarray(carry["agent"].diverged)[:n_real]
+            meets = np.asarray(ev.get("meets", np.zeros(n_real, bool)))
+            learned_ever = np.zeros(n_real, bool)
             for e_ in evals:
                 learned_ever |= np.asarray(e_.get("meets", learned_ever))
-            frac = float(trials.clip(max=st.trials).sum()) / (st.trials * st.n_seeds)
+            frac = float(trials.clip(max=st.trials).sum()) / (st.trials * n_real)
             log(
-                f"chunk {chunk:4d} |{_bar(frac)}| trials {int(trials.min())}/"
+                f"{prefix}chunk {chunk:4d} |{_bar(frac)}| trials {int(trials.min())}/"
                 f"{int(np.median(trials))}/{int(trials.max())} of {st.trials} (min/median/max) | "
                 f"learned now {int(meets.sum())}"
-                f", ever {int(learned_ever.sum())} of {st.n_seeds} | diverged {int(div.sum())} | "
+                f", ever {int(learned_ever.sum())} of {n_real} | diverged {int(div.sum())} | "
                 f"{st.chunk_steps * st.n_seeds / dt:,.0f} agent-steps/s",
             )
             R.save_checkpoint(
                 ck,
-                carry,
-                {"chunk": chunk, "evals": evals, "config": cfg, "trials_min": int(trials.min())},
+                real(carry),
+                {
+                    "chunk": chunk,
+                    "evals": evals,
+                    "config": check_cfg,
+                    "trials_min": int(trials.min()),
+                },
             )
             chunk += 1
             if int(trials.min()) >= st.trials:
@@ -681,12 +784,12 @@ def train(cfg: dict, out: Path, resume: bool = False, log=print, stop_after_chun
         signal.signal(signal.SIGINT, old)
     wall = time.perf_counter() - t_start
     return {
-        "carry": jax.device_get(carry),
+        "carry": real(jax.device_get(carry)),
         "evals": evals,
         "wall_seconds": wall,
         "prog": prog,
         "params": params,
-        "skeys": skeys,
+        "skeys": skeys[:n_real],
     }
 
 
@@ -722,11 +825,23 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
         st.n_seeds, n_e
     )
     dims["eval_trials"] = ["seed", "eval"]
+    # [decision] a run's evaluations end with the first one after it completed its trials; the
+    # later ones (while other runs of the batch finish) are dropped (NaN, -1, False), so a run's
+    # results do not depend on which runs share its batch. Its controller is frozen by then.
+    from dcsjax.results import pad_last_axis
+
+    finished = arrays["eval_trials"] >= st.trials
+    last = np.where(finished.any(1), finished.argmax(1), n_e - 1)  # [seed]
+    keep = np.arange(n_e)[None, :] <= last[:, None]
+    arrays["eval_trials"] = np.where(keep, arrays["eval_trials"], -1)
     for k in ev_keys:
-        arrays[f"eval_{k}"] = np.array([e[k] for e in evals]).T.reshape(st.n_seeds, n_e)
+        x = np.array([e[k] for e in evals]).T.reshape(st.n_seeds, n_e)
+        missing = pad_last_axis(x[:, :0], 1)  # NaN / False for this dtype
+        arrays[f"eval_{k}"] = np.where(keep, x, missing)
         dims[f"eval_{k}"] = ["seed", "eval"]
     meets = arrays.get("eval_meets", np.zeros((st.n_seeds, max(n_e, 1)), bool)).astype(bool)
-    learned = meets[:, -1] if n_e else np.zeros(st.n_seeds, bool)
+    idx = np.arange(st.n_seeds)
+    learned = meets[idx, last] if n_e else np.zeros(st.n_seeds, bool)
     first = np.where(meets.any(1), meets.argmax(1), -1)
     ttc = np.where(first >= 0, arrays["eval_trials"][np.arange(st.n_seeds), first], -1)
     agent = c["agent"]
@@ -764,9 +879,11 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
         "final_units_median": float(np.median(per_seed["final_units"])),
         "final_units_max": int(per_seed["final_units"].max()),
         "seeds_with_trapped_run_ge_20": int((trapped >= 20).sum()),
-        "final_eval_speed_median": float(np.median(arrays["eval_speed"][:, -1])) if n_e else None,
+        "final_eval_speed_median": float(np.median(arrays["eval_speed"][idx, last]))
+        if n_e
+        else None,
         "final_eval_collisions_per_100m_median": (
-            float(np.median(arrays["eval_collisions_per_100m"][:, -1])) if n_e else None
+            float(np.median(arrays["eval_collisions_per_100m"][idx, last])) if n_e else None
         ),
         "wall_seconds": run["wall_seconds"],
     }
@@ -952,7 +1069,7 @@ def write_plots(out: Path, cfg: dict, arrays: dict, run: dict, log=print) -> Non
     # Fig. 5 analogues: seed 0 at the start of training / after training in the test world
     prog, params = run["prog"], run["params"]
     key0 = run["skeys"][0]
-    agent0 = jax.tree.map(lambda x: x[0], jax.jit(prog.init)(run["skeys"][:1], params)["agent"])
+    agent0 = jax.tree.map(lambda x: x[0], jax.jit(prog._init)(run["skeys"][:1], params)["agent"])
     trained = jax.tree.map(lambda x: np.asarray(x)[0], run["carry"]["agent"])
     trained = trained.replace(prev_valid=np.zeros((), bool))
     p0, c0 = trajectory(prog, agent0, params, "sim_train", key0, 600, True)
@@ -1019,17 +1136,9 @@ def explain(out: Path, seed: int) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
-def parse_args(argv):
-    ap = argparse.ArgumentParser(
-        prog="python -m experiments.avoidance",
-        description=(
-            "Train the DCS REINFORCE controller for Labmate collision avoidance over many seeds "
-            "in one vmapped program (paper §4). Keys for --set/--config: "
-            + ", ".join(f"{s}.{k}" for s, d in DEFAULTS.items() for k in d)
-            + " (bare keys such as beta_mu work where unique)."
-        ),
-    )
-    ap.add_argument("--out", type=Path, help="results directory (required unless --explain)")
+def add_config_args(ap: argparse.ArgumentParser) -> None:
+    """The options shared by the experiment programs (this one and ``experiments.sweep``)."""
+    ap.add_argument("--out", type=Path, help="results directory")
     ap.add_argument(
         "--seeds", type=int, help=f"number of seeds (default {DEFAULTS['run']['seeds']})"
     )
@@ -1055,44 +1164,12 @@ def parse_args(argv):
     ap.add_argument("--resume", action="store_true", help="continue a killed run in --out")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     ap.add_argument("--no-plots", action="store_true", help="skip the plots")
-    ap.add_argument(
-        "--explain",
-        type=int,
-        metavar="SEED",
-        help="print the trained controller of SEED (in --out) as fuzzy rules",
-    )
     ap.add_argument("--print-config", action="store_true", help="print the resolved config")
     ap.add_argument("--debug", action="store_true", help="show tracebacks on errors")
-    return ap.parse_args(argv)
 
 
-def main(argv=None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    args = parse_args(argv)
-    from dcsjax.validation import ConfigError
-
-    try:
-        return _main(args, argv)
-    except (ConfigError, FileExistsError, FileNotFoundError, PermissionError, OSError) as e:
-        if args.debug:
-            raise
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: the last checkpoint is kept; continue with --resume", file=sys.stderr)
-        return 130
-
-
-def _main(args, argv) -> int:
-    from dcsjax import results as R
-    from dcsjax.validation import ConfigError
-
-    if args.explain is not None:
-        if args.out is None:
-            raise ConfigError("--explain needs --out (the results directory)")
-        print(explain(args.out, args.explain))
-        return 0
-    cfg = resolve_config(
+def config_from_args(args) -> dict:
+    return resolve_config(
         args.config,
         args.set,
         seeds=args.seeds,
@@ -1104,24 +1181,85 @@ def _main(args, argv) -> int:
         eval_steps=args.eval_steps,
         root_seed=args.root_seed,
     )
-    if args.print_config:
-        print(json.dumps(cfg, indent=1))
-        return 0
-    if args.out is None:
+
+
+def parse_args(argv):
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.avoidance",
+        description=(
+            "Train the DCS REINFORCE controller for Labmate collision avoidance over many seeds "
+            "in one vmapped program (paper §4). Keys for --set/--config: "
+            + ", ".join(f"{s}.{k}" for s, d in DEFAULTS.items() for k in d)
+            + " (bare keys such as beta_mu work where unique)."
+        ),
+    )
+    add_config_args(ap)
+    ap.add_argument(
+        "--explain",
+        type=int,
+        metavar="SEED",
+        help="print the trained controller of SEED (in --out) as fuzzy rules",
+    )
+    return ap.parse_args(argv)
+
+
+def run_cli(fn, args, argv) -> int:
+    """Run ``fn(args, argv)``: one readable line and exit code 2 on a bad input or a file
+    problem (a traceback only with ``--debug``), 130 on Ctrl-C."""
+    from dcsjax.validation import ConfigError
+
+    try:
+        return fn(args, argv)
+    except (ConfigError, FileExistsError, FileNotFoundError, PermissionError, OSError) as e:
+        if args.debug:
+            raise
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: the last checkpoint is kept; continue with --resume", file=sys.stderr)
+        return 130
+
+
+def _diff(want, have, name: str) -> list[str]:
+    """Dotted names where two JSON-like values differ (``config.reinforce.beta_mu``)."""
+    if isinstance(want, dict) and isinstance(have, dict):
+        return [
+            d
+            for k in sorted(set(want) | set(have))
+            for d in _diff(want.get(k), have.get(k), f"{name}.{k}")
+        ]
+    return [] if want == have else [name]
+
+
+def prepare_out(out: Path | None, resume: bool, overwrite: bool, expect: dict) -> Path:
+    """Check (and create) the results directory before anything is compiled.
+
+    ``--resume`` needs a checkpoint and a ``config.json`` whose entries equal ``expect``
+    (e.g. ``{"config": cfg}``); otherwise a non-empty directory is refused unless
+    ``overwrite``. Raises with a message naming what differs."""
+    from dcsjax.validation import ConfigError
+
+    if out is None:
         raise ConfigError("--out is required")
-    out: Path = args.out
-    if args.resume:
-        if not (out / "checkpoint.json").exists():
+    if resume:
+        if not (out / "config.json").exists() or not any(out.glob("checkpoint*.json")):
             raise ConfigError(f"--resume: {out} has no checkpoint to resume from")
-        saved = json.loads((out / "config.json").read_text())["config"]
-        if saved != cfg:
-            diff = [f"{s}.{k}" for s in cfg for k in cfg[s] if cfg[s][k] != saved[s].get(k)]
+        try:
+            saved = json.loads((out / "config.json").read_text())
+        except json.JSONDecodeError as e:
+            raise ConfigError(f"--resume: {out}/config.json is not valid JSON: {e}") from None
+        diff = [
+            d.removeprefix("config.")
+            for name, want in expect.items()
+            for d in _diff(want, saved.get(name), name)
+        ]
+        if diff:
             raise ConfigError(
                 f"--resume: options differ from the run in {out} ({', '.join(diff)}); "
                 "give the same options"
             )
-    elif out.exists() and any(out.iterdir()):
-        if not args.overwrite:
+    elif out.exists() and (not out.is_dir() or any(out.iterdir())):
+        if not overwrite:
             raise FileExistsError(
                 f"{out} exists and is not empty: pass --overwrite or another --out"
             )
@@ -1129,6 +1267,28 @@ def _main(args, argv) -> int:
     out.mkdir(parents=True, exist_ok=True)
     if not os.access(out, os.W_OK):
         raise PermissionError(f"{out} is not writable")
+    return out
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    return run_cli(_main, parse_args(argv), argv)
+
+
+def _main(args, argv) -> int:
+    from dcsjax import results as R
+    from dcsjax.validation import ConfigError
+
+    if args.explain is not None:
+        if args.out is None:
+            raise ConfigError("--explain needs --out (the results directory)")
+        print(explain(args.out, args.explain))
+        return 0
+    cfg = config_from_args(args)
+    if args.print_config:
+        print(json.dumps(cfg, indent=1))
+        return 0
+    out = prepare_out(args.out, args.resume, args.overwrite, {"config": cfg})
     prov = provenance(argv)
     if not args.resume:
         R.atomic_write_text(
