@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from dcsjax import network as net
-from dcsjax.validation import ConfigError, check_choice, check_keys, check_shape
+from dcsjax.validation import ConfigError, check_choice, check_keys, check_real, check_shape
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,6 +84,11 @@ class RuleTable:
     def from_records(cls, records: Sequence[Mapping]) -> RuleTable:
         """Inverse of :meth:`to_records` (``unit``, ``neighbours``/``links``, ``resource``
         optional). Validates keys, shapes and finiteness."""
+        if isinstance(records, str | bytes | Mapping) or not isinstance(records, Sequence):
+            raise ConfigError(
+                f"rules must be a list of records {{'if': [...], 'then': {{...}}}}, got "
+                f"{type(records).__name__}"
+            )
         if len(records) == 0:
             raise ConfigError("rule table is empty")
         allowed = ["rule", "unit", "if", "then", "neighbours", "links", "resource"]
@@ -91,6 +96,8 @@ class RuleTable:
         n = len(records)
         links = np.zeros((n, n))
         for r, rec in enumerate(records):
+            if not isinstance(rec, Mapping):
+                raise ConfigError(f"rule {r} must be a record {{'if': [...], 'then': {{...}}}}")
             check_keys(f"rule {r}", rec.keys(), allowed)
             for need in ("if", "then"):
                 if need not in rec:
@@ -101,15 +108,28 @@ class RuleTable:
             for k, v in rec["then"].items():
                 cons.setdefault(k, []).append(_finite(f"rule {r} 'then'[{k!r}]", v))
             nb = rec.get("neighbours", [])
+            if not isinstance(nb, Sequence) or isinstance(nb, str | bytes):
+                raise ConfigError(f"rule {r}: 'neighbours' must be a list of rule indices")
             st = rec.get("links", [1.0] * len(nb))
+            if not isinstance(st, Sequence) or isinstance(st, str | bytes):
+                raise ConfigError(f"rule {r}: 'links' must be a list of strengths")
             if len(st) != len(nb):
                 raise ConfigError(f"rule {r}: 'links' and 'neighbours' differ in length")
             for j, w in zip(nb, st):
-                if not (isinstance(j, int | np.integer) and 0 <= j < n and j != r):
+                ok = isinstance(j, int | np.integer) and not isinstance(j, bool | np.bool_)
+                if not (ok and 0 <= j < n and j != r):
                     raise ConfigError(f"rule {r}: neighbour {j!r} is not another rule's index")
+                check_real(f"rule {r} 'links' (to rule {j})", w)  # >= 0: from_prototypes
                 links[r, j] = w
-            res.append(float(rec.get("resource", 0.0)))
-            units.append(int(rec.get("unit", r)))
+            resource = rec.get("resource", 0.0)
+            check_real(f"rule {r} 'resource'", resource, lo=0.0)
+            if np.ndim(resource):
+                raise ConfigError(f"rule {r} 'resource' = {resource!r} must be one number")
+            res.append(float(resource))
+            unit = rec.get("unit", r)
+            if not isinstance(unit, int | np.integer) or isinstance(unit, bool | np.bool_):
+                raise ConfigError(f"rule {r} 'unit' = {unit!r} must be an integer")
+            units.append(int(unit))
         dims = {a.shape for a in ante}
         if len(dims) != 1 or len(next(iter(dims))) != 1:
             raise ConfigError(f"rule antecedents have inconsistent shapes {sorted(dims)}")
@@ -127,9 +147,7 @@ class RuleTable:
     @classmethod
     def from_rules(cls, rules: Sequence[FuzzyRule]) -> RuleTable:
         """A table from :class:`FuzzyRule` objects (no links: see :func:`rules_to_network`)."""
-        return cls.from_records(
-            [{"if": list(r.antecedent), "then": dict(r.consequent)} for r in rules]
-        )
+        return cls.from_records([{"if": r.antecedent, "then": r.consequent} for r in rules])
 
     def to_text(
         self,
@@ -221,9 +239,11 @@ def rules_to_network(
     every rule alone in its neighbourhood.
     """
     check_choice("rules_to_network connect", connect, CONNECT)
+    if not isinstance(config, net.DCSConfig):
+        raise ConfigError(f"rules_to_network: config must be a DCSConfig, got {config!r}")
     if isinstance(rules, RuleTable):
         table = rules
-    elif len(rules) and isinstance(rules[0], FuzzyRule):
+    elif isinstance(rules, Sequence) and len(rules) and isinstance(rules[0], FuzzyRule):
         table = RuleTable.from_rules(rules)
     else:
         table = RuleTable.from_records(rules)

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dcsjax.validation import ConfigError, check_int, check_real, check_shape
+from dcsjax.validation import ConfigError, check_float32, check_int, check_real, check_shape
 
 Array = jax.Array
 KOHONEN_MODES = ("modulated", "plain")
@@ -149,9 +149,23 @@ def _field_names(cls) -> list[str]:
 
 def validate_fields(obj, where: str) -> None:
     """Check every field listed in ``type(obj)._RANGES`` (lo, hi, lo_open, hi_open)."""
+    shapes = {}
     for name, (lo, hi, lo_open, hi_open) in type(obj)._RANGES.items():
-        check_real(
-            f"{where}.{name}", getattr(obj, name), lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open
+        bounds = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
+        check_real(f"{where}.{name}", getattr(obj, name), **bounds)
+        check_float32(f"{where}.{name}", getattr(obj, name), **bounds)  # what jit sees
+        if np.ndim(getattr(obj, name)):
+            shapes[name] = np.shape(getattr(obj, name))
+    check_batch_shapes(where, shapes)
+
+
+def check_batch_shapes(where: str, shapes: Mapping[str, tuple]) -> None:
+    """A batch of hyper-parameters (for ``vmap``) needs one shape for every non-scalar field."""
+    if len(set(shapes.values())) > 1:
+        listed = ", ".join(f"{k} {v}" for k, v in shapes.items())
+        raise ConfigError(
+            f"{where}: batched fields have different shapes ({listed}): a batch of "
+            "hyper-parameters needs one shape (scalars are shared)"
         )
 
 
@@ -161,7 +175,13 @@ def _create_params(cls, where: str, values: Mapping[str, Any]):
     check_keys(where, values.keys(), _field_names(cls))
     obj = cls(**values)
     validate_fields(obj, where)
-    return jax.tree.map(lambda v: jnp.asarray(v, jnp.float32), obj)
+    return to_float32(obj)
+
+
+def to_float32(obj):
+    """Every ``_RANGES`` field as one float32 array (a list ``[0.1, 0.2]`` becomes one array of
+    shape ``(2,)``, not a pytree of two scalars)."""
+    return obj.replace(**{n: jnp.asarray(getattr(obj, n), jnp.float32) for n in type(obj)._RANGES})
 
 
 # --------------------------------------------------------------------------------------------
@@ -218,12 +238,17 @@ def from_prototypes(
         default: no connections (each unit is alone in its neighbourhood).
       resource: optional ``[K]`` initial resources (default 0).
     """
+    if not isinstance(config, DCSConfig):
+        raise ConfigError(f"from_prototypes: config must be a DCSConfig, got {config!r}")
     c = check_shape("from_prototypes centers", centers, (None, config.dim))
+    check_float32("from_prototypes centers", c)
     k = c.shape[0]
     if k > config.n_max:
         raise ConfigError(f"from_prototypes: {k} prototypes exceed capacity n_max={config.n_max}")
     from dcsjax.validation import check_keys
 
+    if not isinstance(outputs, Mapping):
+        raise ConfigError("from_prototypes outputs must be a mapping {leaf: values}")
     check_keys("from_prototypes outputs", outputs.keys(), config.output_shapes.keys())
     state = init(config)
     new_out = {}
@@ -231,10 +256,12 @@ def from_prototypes(
         if name not in outputs:
             raise ConfigError(f"from_prototypes outputs: missing leaf {name!r}")
         o = check_shape(f"from_prototypes outputs[{name!r}]", outputs[name], (k, *shape))
+        check_float32(f"from_prototypes outputs[{name!r}]", o)
         new_out[name] = state.outputs[name].at[:k].set(o)
     lat = state.lateral
     if lateral is not None:
         lm = check_shape("from_prototypes lateral", lateral, (k, k))
+        check_float32("from_prototypes lateral", lm)
         if np.any(lm < 0):
             raise ConfigError("from_prototypes lateral: connection strengths must be >= 0")
         lm = lm * (1.0 - np.eye(k))  # no self-connections
@@ -242,6 +269,7 @@ def from_prototypes(
     res = state.resource
     if resource is not None:
         r = check_shape("from_prototypes resource", resource, (k,))
+        check_float32("from_prototypes resource", r)
         if np.any(r < 0):
             raise ConfigError("from_prototypes resource: resources must be >= 0")
         res = res.at[:k].set(r)

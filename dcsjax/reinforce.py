@@ -91,6 +91,8 @@ class ReinforceParams:
         """Validate (outside jit) and convert to float32 arrays."""
         names = [f.name for f in dataclasses.fields(cls) if f.name != "dcs"]
         check_keys("ReinforceParams", values.keys(), names)
+        if dcs is not None and not isinstance(dcs, net.DCSParams):
+            raise ConfigError(f"ReinforceParams.dcs must be a DCSParams, got {dcs!r}")
         obj = cls(dcs=net.DCSParams.create() if dcs is None else dcs.validate(), **values)
         return obj.validate_and_convert()
 
@@ -99,7 +101,14 @@ class ReinforceParams:
         net.validate_fields(self, "ReinforceParams")
         if np.any(np.asarray(self.sigma_max) <= np.asarray(self.sigma_min)):
             raise ConfigError("ReinforceParams.sigma_max must be > sigma_min")
-        return jax.tree.map(lambda v: jnp.asarray(v, jnp.float32), self)
+        shapes = {  # one batch shape across these fields and the DCS ones
+            f"{pre}{k}": np.shape(getattr(obj, k))
+            for pre, obj in (("dcs.", self.dcs), ("", self))
+            for k in type(obj)._RANGES
+            if np.ndim(getattr(obj, k))
+        }
+        net.check_batch_shapes("ReinforceParams", shapes)
+        return net.to_float32(self.replace(dcs=net.to_float32(self.dcs)))
 
 
 @chex.dataclass(frozen=True)

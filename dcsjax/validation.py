@@ -36,7 +36,9 @@ def _as_array(name: str, value: Any) -> np.ndarray:
 
 
 def _show(arr: np.ndarray) -> str:
-    return repr(arr.item()) if arr.ndim == 0 else np.array2string(arr, threshold=6)
+    if arr.ndim == 0:
+        return repr(arr.item())
+    return " ".join(np.array2string(arr, threshold=6).split())  # one line
 
 
 def check_real(
@@ -71,6 +73,31 @@ def check_real(
         bad |= (arr >= hi) if hi_open else (arr > hi)
     if np.any(bad):
         raise ConfigError(f"{name} = {_show(arr)} is out of range: must be {rng}")
+
+
+def check_float32(
+    name: str,
+    value: Any,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> None:
+    """Check that ``value`` still passes :func:`check_real` once converted to ``float32``, the
+    dtype every traced program sees: ``1e39`` would become ``inf`` and ``1e-50`` (where
+    ``> 0`` is required) would become ``0``."""
+    arr = _as_array(name, value)
+    with np.errstate(over="ignore", under="ignore"):
+        f32 = arr.astype(np.float32).astype(np.float64)
+    head = f"{name} = {_show(arr)} does not survive conversion to float32"
+    if np.all(np.isfinite(arr)) and not np.all(np.isfinite(f32)):
+        big = float(np.finfo(np.float32).max)
+        raise ConfigError(f"{head} (overflows to inf): must be within +-{big:.3g}")
+    try:
+        check_real(name, f32, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
+    except ConfigError as e:
+        raise ConfigError(f"{head} (becomes {_show(f32)}): {str(e).split(': ', 1)[-1]}") from None
 
 
 def check_int(name: str, value: Any, *, lo: int | None = None, hi: int | None = None) -> int:

@@ -56,8 +56,7 @@ class SimConfig:
     # [decision] orientation behaviour: heading candidates every 360/orient_bins degrees, and
     # the back-up distances (m, >0 backwards, <0 forwards) tried in this order
     orient_bins: int = 24
-    orient_backups: tuple[float, ...] = (0.0, 0.15, 0.3, 0.45, 0.6, -0.15, -0.3, 0.9, -0.6,
-                                         -0.9)
+    orient_backups: tuple[float, ...] = (0.0, 0.15, 0.3, 0.45, 0.6, -0.15, -0.3, 0.9, -0.6, -0.9)
     # run the orientation behaviour inside `step` (lax.cond); `batch_step` runs it in a
     # separate, compacted pass instead
     orient_in_step: bool = True
@@ -168,17 +167,27 @@ def make_params(
         from dcsjax.validation import check_keys
 
         check_keys("make_params", sorted(unknown), list(values) + ["world"])
+    for n, v in overrides.items():  # types first: jnp.asarray would take "0.1", True or None
+        if n == "trigger_mask":
+            if np.asarray(v).dtype.kind not in "biu":
+                raise ConfigError(f"SimParams.trigger_mask = {v!r} must be booleans, one per sonar")
+        else:
+            check_real(f"SimParams.{n}", v)
     values.update(overrides)
     if world is None:
         world = training_world(config.max_segments)
-    p = SimParams(
-        **{
-            n: jnp.asarray(v, jnp.bool_ if n == "trigger_mask" else jnp.float32)
-            for n, v in values.items()
-        },
-        world=world,
-    )
-    validate_params(p, config)
+    if not isinstance(world, World):
+        raise ConfigError(f"make_params: world must be a sim.World, got {type(world).__name__}")
+    # the values as given (float64: -1e-300 is negative) and as the program sees them (float32:
+    # that value becomes -0.0 and 1e39 becomes inf)
+    for np_, dtype in ((np, np.float64), (jnp, jnp.float32)):
+        p = SimParams(
+            **{
+                n: np_.asarray(v, bool if n == "trigger_mask" else dtype) for n, v in values.items()
+            },
+            world=world,
+        )
+        validate_params(p, config)
     return p
 
 
@@ -224,8 +233,9 @@ def validate_params(p: SimParams, config: SimConfig) -> None:
     # footprint's thinnest extent, so a zero-thickness wall cannot be crossed unseen.
     h = np.asarray(p.dt) / config.n_substeps
     rc = np.hypot(np.asarray(p.half_length), np.asarray(p.half_width)) + np.asarray(p.radius)
-    step = (np.maximum(np.asarray(p.v_max), -np.asarray(p.v_min))
-            + np.asarray(p.omega_max) * rc) * h
+    step = (
+        np.maximum(np.asarray(p.v_max), -np.asarray(p.v_min)) + np.asarray(p.omega_max) * rc
+    ) * h
     thin = np.minimum(np.asarray(p.half_length), np.asarray(p.half_width)) + np.asarray(p.radius)
     if np.any(thin <= 0.0):
         raise ConfigError("SimParams footprint is empty: half sizes + radius must be > 0")
@@ -267,8 +277,9 @@ def arc_step(pose, v, omega, h):
     s = jnp.sinc(half / jnp.pi)
     mid = pose[2] + half
     step = v * h * s
-    return jnp.stack([pose[0] + step * jnp.cos(mid), pose[1] + step * jnp.sin(mid),
-                      pose[2] + omega * h])
+    return jnp.stack(
+        [pose[0] + step * jnp.cos(mid), pose[1] + step * jnp.sin(mid), pose[2] + omega * h]
+    )
 
 
 def wrap_angle(a):
@@ -279,8 +290,13 @@ def clearance(pose, params: SimParams, offset=0.0, extra_length=0.0):
     """Minimum footprint-to-wall clearance (m, ``<= 0``: contact) over valid segments."""
     w = params.world
     c = g.footprint_clearance(
-        pose, params.half_length + extra_length, params.half_width, params.radius,
-        w.walls[:, 0], w.walls[:, 1], offset,
+        pose,
+        params.half_length + extra_length,
+        params.half_width,
+        params.radius,
+        w.walls[:, 0],
+        w.walls[:, 1],
+        offset,
     )
     return jnp.min(jnp.where(w.valid, c, jnp.inf))
 
@@ -314,8 +330,9 @@ def in_contact(pose, params: SimParams):
     def box(_):
         aa = g.to_frame(pose, w.walls[:, 0])
         bb = g.to_frame(pose, w.walls[:, 1])
-        return jnp.any(w.valid & g.box_segment_intersects(params.half_length, params.half_width,
-                                                          aa, bb))
+        return jnp.any(
+            w.valid & g.box_segment_intersects(params.half_length, params.half_width, aa, bb)
+        )
 
     def rounded(_):
         return clearance(pose, params) <= 0.0
@@ -410,7 +427,11 @@ def orient_pose(key, pose, collided, params: SimParams, config: SimConfig):
     delta = 2 * math.pi / nb
     rel = delta * jnp.arange(nb, dtype=jnp.float32)
     prof = g.wedge_segment_distance(
-        pivot[None, None, :], (th + rel)[:, None], 0.5 * delta + 1e-4, a[None], b[None],
+        pivot[None, None, :],
+        (th + rel)[:, None],
+        0.5 * delta + 1e-4,
+        a[None],
+        b[None],
         include_ray=False,
     )
     prof = jnp.min(jnp.where(w.valid[None, :], prof, jnp.inf), axis=1)  # [nb]
@@ -453,8 +474,11 @@ def orient(key, state: SimState, params: SimParams, config: SimConfig):
     pose, ok, backup, turn = orient_pose(k_rot, state.pose, state.pending == 1, params, config)
     readings = sonar_readings(k_noise, sonar_distances(pose, params), params)
     new = SimState(
-        pose=pose, vel=jnp.zeros(2, jnp.float32), t=jnp.array(0, jnp.int32),
-        trial_distance=jnp.array(0.0, jnp.float32), readings=readings,
+        pose=pose,
+        vel=jnp.zeros(2, jnp.float32),
+        t=jnp.array(0, jnp.int32),
+        trial_distance=jnp.array(0.0, jnp.float32),
+        readings=readings,
         pending=jnp.array(0, jnp.int32),
     )
     return new, {"orient_ok": ok, "orient_backup": backup, "orient_turn": turn}
@@ -488,10 +512,14 @@ def orient_where(keys, states, mask, params, config: SimConfig, params_axis=None
         take = lambda x: x[gi]  # noqa: E731
         sub_p = bparams if p_ax is None else jax.tree.map(take, bparams)
         new, o = jax.vmap(orient_c, in_axes=(0, 0, p_ax))(
-            keys[gi], jax.tree.map(take, states), sub_p)
+            keys[gi], jax.tree.map(take, states), sub_p
+        )
         put = lambda full_, part: full_.at[idx].set(part, mode="drop")  # noqa: E731
-        return (jax.tree.map(put, st, new), jax.tree.map(put, oi, o),
-                rem.at[idx].set(False, mode="drop"))
+        return (
+            jax.tree.map(put, st, new),
+            jax.tree.map(put, oi, o),
+            rem.at[idx].set(False, mode="drop"),
+        )
 
     new, oinfo, _ = jax.lax.while_loop(lambda c: jnp.any(c[2]), body, (states, oinfo0, mask))
     return new, oinfo
@@ -536,8 +564,11 @@ class LabmateEnv:
         pose = jnp.stack([start[0], start[1], wrap_angle(th)]).astype(jnp.float32)
         readings = sonar_readings(k_n, sonar_distances(pose, params), params)
         state = SimState(
-            pose=pose, vel=jnp.zeros(2, jnp.float32), t=jnp.array(0, jnp.int32),
-            trial_distance=jnp.array(0.0, jnp.float32), readings=readings,
+            pose=pose,
+            vel=jnp.zeros(2, jnp.float32),
+            t=jnp.array(0, jnp.int32),
+            trial_distance=jnp.array(0.0, jnp.float32),
+            readings=readings,
             pending=jnp.array(0, jnp.int32),
         )
         return readings, state
@@ -548,8 +579,9 @@ class LabmateEnv:
         collision, 2 after a time-out."""
         k_noise, k_orient = jax.random.split(key)
         action = jnp.asarray(action, jnp.float32)
-        pose, vel, bumped, dist = drive(state.pose, state.vel, action, params,
-                                        self.config.n_substeps)
+        pose, vel, bumped, dist = drive(
+            state.pose, state.vel, action, params, self.config.n_substeps
+        )
         true = sonar_distances(pose, params)
         readings = sonar_readings(k_noise, true, params)
         # [decision] the trigger uses the noise-free distance, so noise cannot end a trial
@@ -559,15 +591,25 @@ class LabmateEnv:
         timeout = ~collision & (t >= self.config.max_trial_steps)
         done = collision | timeout
         term = SimState(
-            pose=pose, vel=vel, t=t, trial_distance=state.trial_distance + dist,
+            pose=pose,
+            vel=vel,
+            t=t,
+            trial_distance=state.trial_distance + dist,
             readings=readings,
             pending=jnp.where(collision, 1, jnp.where(timeout, 2, 0)).astype(jnp.int32),
         )
         info = {
-            "collision": collision, "bumper": bumped, "sonar_trigger": triggered,
-            "timeout": timeout, "done": done, "distance": dist,
-            "trial_distance": term.trial_distance, "trial_steps": t, "pose": pose,
-            "terminal_obs": readings, "true_distances": true,
+            "collision": collision,
+            "bumper": bumped,
+            "sonar_trigger": triggered,
+            "timeout": timeout,
+            "done": done,
+            "distance": dist,
+            "trial_distance": term.trial_distance,
+            "trial_steps": t,
+            "pose": pose,
+            "terminal_obs": readings,
+            "true_distances": true,
         }
         reward = self.reward_fn(state, action, term, info, params)
         return term, reward, info, k_orient
@@ -613,6 +655,7 @@ class LabmateEnv:
 
 
 # --------------------------------------------------------------------------- functional API
+
 
 def _env(config):
     return LabmateEnv(config) if config is not None else LabmateEnv()

@@ -31,6 +31,8 @@ MIN_GAP = 1.5
 # (0.48 m) + trigger distance (0.2 m) + margin, so the start is free at every heading
 MIN_START_CLEARANCE = 0.75
 DEFAULT_MAX_SEGMENTS = 64
+# [decision] largest allowed |coordinate| (m): float32 keeps ~1 mm resolution up to here
+MAX_COORD = 1e4
 
 
 @jax.tree_util.register_dataclass
@@ -131,7 +133,8 @@ def make_world(
 ) -> World:
     """Validate wall segments ``[n, 2, 2]`` and a start pose and pad them into a :class:`World`.
 
-    Raises :class:`ConfigError` for a wrong shape, non-finite coordinates, zero-length
+    Raises :class:`ConfigError` for a wrong shape, non-finite coordinates or coordinates
+    beyond ``MAX_COORD``, zero-length
     segments, more than ``max_segments`` segments, a start whose distance to the nearest wall
     is below ``min_start_clearance`` (not collision-free), or a map that is not closed around
     the start (one of 360 rays from the start escapes).
@@ -148,7 +151,15 @@ def make_world(
         raise ConfigError(f"{name}: walls have shape {seg.shape}: expected (n, 2, 2) or (n, 4)")
     if not np.all(np.isfinite(seg)):
         bad = int(np.argwhere(~np.isfinite(seg).all(axis=(1, 2)))[0, 0])
-        raise ConfigError(f"{name}: wall segment {bad} has non-finite coordinates {seg[bad]}")
+        raise ConfigError(
+            f"{name}: wall segment {bad} has non-finite coordinates {seg[bad].tolist()}"
+        )
+    if np.any(np.abs(seg) > MAX_COORD):
+        bad = int(np.argwhere((np.abs(seg) > MAX_COORD).any(axis=(1, 2)))[0, 0])
+        raise ConfigError(
+            f"{name}: wall segment {bad} has coordinates {seg[bad].tolist()} beyond "
+            f"+-{MAX_COORD:g} m (float32 would lose the footprint's precision)"
+        )
     n = seg.shape[0]
     if n > max_segments:
         raise ConfigError(
@@ -163,8 +174,11 @@ def make_world(
         st = np.asarray(start, np.float64).reshape(-1)
     except (TypeError, ValueError):
         raise ConfigError(f"{name}: start must be [x, y, theta]") from None
-    if st.shape != (3,) or not np.all(np.isfinite(st)):
-        raise ConfigError(f"{name}: start = {start!r} must be three finite numbers [x, y, theta]")
+    if st.shape != (3,) or not np.all(np.isfinite(st)) or np.any(np.abs(st) > MAX_COORD):
+        raise ConfigError(
+            f"{name}: start = {start!r} must be three finite numbers [x, y, theta] "
+            f"within +-{MAX_COORD:g}"
+        )
     clear = float(np.min(np_point_segment_distance(st[:2], seg[:, 0], seg[:, 1])))
     if clear < min_start_clearance:
         raise ConfigError(
@@ -360,12 +374,25 @@ def world_from_dict(
         raise ConfigError(f"{name}: missing key 'start' ([x, y, theta])")
     parts = []
     walls = spec.get("walls", [])
+    polygons = spec.get("polygons", [])
+    for key, value in (("walls", walls), ("polygons", polygons)):
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{name}: {key!r} must be a list, got {type(value).__name__}")
     try:
-        w = np.asarray(walls, np.float64).reshape(-1, 4) if len(walls) else np.zeros((0, 4))
+        w = np.asarray(walls, np.float64) if len(walls) else np.zeros((0, 4))
     except (TypeError, ValueError):
         raise ConfigError(f"{name}: 'walls' must be a list of [x0, y0, x1, y1]") from None
+    # exactly [[x0, y0, x1, y1], ...] (or [[[x0, y0], [x1, y1]], ...]): a list of points
+    # [[x, y], ...] must not be silently paired into segments
+    if not ((w.ndim == 2 and w.shape[1] == 4) or (w.ndim == 3 and w.shape[1:] == (2, 2))):
+        raise ConfigError(
+            f"{name}: 'walls' has shape {w.shape}: expected a list of [x0, y0, x1, y1] "
+            "(closed outlines go under 'polygons')"
+        )
     parts.append(w.reshape(-1, 2, 2))
-    for i, poly in enumerate(spec.get("polygons", [])):
+    if np.ndim(spec["start"]) != 1:
+        raise ConfigError(f"{name}: start = {spec['start']!r} must be a list [x, y, theta]")
+    for i, poly in enumerate(polygons):
         try:
             pts = np.asarray(poly, np.float64)
         except (TypeError, ValueError):
@@ -384,8 +411,10 @@ def load_world(path, **kw) -> World:
     try:
         # allow NaN/Infinity literals so that they reach validation with a clear message
         spec = json.loads(Path(path).read_text())
-    except json.JSONDecodeError as e:
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ConfigError(f"{path}: not valid JSON: {e}") from None
+    except OSError as e:  # missing, a directory, unreadable
+        raise ConfigError(f"{path}: cannot read the world file: {e.strerror or e}") from None
     return world_from_dict(spec, **kw)
 
 
