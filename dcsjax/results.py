@@ -7,7 +7,8 @@ A results directory written by the experiment programs holds
 * ``results.npz`` + ``results.json`` — the arrays and their description (dims, coords,
   attrs), checksummed;
 * ``checkpoint.npz`` + ``checkpoint.json`` — the full training state after the last chunk
-  (checksummed; a file failing its check is refused, never loaded);
+  (checksummed, the json's own content included; a file failing its check is refused, never
+  loaded; ``*.next.npz`` is the staging file of an unfinished write, see :func:`save_arrays`);
 * ``plots/`` — figures.
 
 :func:`load` turns the directory into an :class:`xarray.Dataset` with named dims (``seed``,
@@ -38,9 +39,16 @@ class ResultsError(ConfigError):
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temp file in the same directory + rename)."""
+    """Write ``data`` to ``path`` atomically (temp file in the same directory + rename).
+
+    On any failure the temp file is removed and ``path`` keeps its old content; an ``OSError``
+    (disk full, no permission) is re-raised with the same errno and ``path`` as its filename,
+    so the one-line message says which file could not be written."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as e:
+        raise OSError(e.errno, e.strerror, str(path)) from e
     try:
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual permissions
         with os.fdopen(fd, "wb") as f:
@@ -48,11 +56,13 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(e, OSError) and e.errno is not None:
+            raise OSError(e.errno, e.strerror, str(path)) from e
         raise
 
 
@@ -66,30 +76,61 @@ def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     return buf.getvalue()
 
 
+def _meta_digest(meta: dict) -> str:
+    """sha256 of the JSON content of ``meta`` (canonical: parsed back, keys sorted), without
+    its own ``meta_sha256`` entry."""
+    body = {k: v for k, v in meta.items() if k != "meta_sha256"}
+    canon = json.dumps(json.loads(json.dumps(body, default=_json)), sort_keys=True)
+    return hashlib.sha256(canon.encode()).hexdigest()
+
+
 def save_arrays(path: Path, arrays: dict[str, np.ndarray], meta: dict) -> None:
-    """``path.npz`` (the arrays) then ``path.json`` (meta + sha256 of the npz), both atomic.
-    The json is written last, so a run killed in between leaves the previous pair intact
-    *or* a new npz whose checksum does not match (refused on load)."""
+    """``path.npz`` (the arrays) and ``path.json`` (meta, the npz's sha256 and the meta's own
+    sha256), committed by one rename, so that a run killed at any instant, or a full disk,
+    leaves either the previous pair or the new one, both loadable:
+
+    1. the new arrays go to ``path.next.npz`` (atomic) — the previous pair is untouched;
+    2. ``path.json`` is replaced (atomic): the commit — from here on :func:`load_arrays` takes
+       the new arrays from ``path.next.npz`` while it is still there;
+    3. ``path.next.npz`` is renamed to ``path.npz``.
+    """
     path = Path(path)
     data = _npz_bytes(arrays)
-    atomic_write_bytes(path.with_suffix(".npz"), data)
+    npz, staged = path.with_suffix(".npz"), path.with_suffix(".next.npz")
+    atomic_write_bytes(staged, data)
     meta = {**meta, "sha256": hashlib.sha256(data).hexdigest()}
+    meta["meta_sha256"] = _meta_digest(meta)
     atomic_write_text(path.with_suffix(".json"), json.dumps(meta, indent=1, default=_json))
+    os.replace(staged, npz)
 
 
 def load_arrays(path: Path) -> tuple[dict[str, np.ndarray], dict]:
-    """Load and verify a pair written by :func:`save_arrays`."""
+    """Load and verify a pair written by :func:`save_arrays` (files without ``meta_sha256``,
+    written before it existed, are verified by the npz checksum alone)."""
     path = Path(path)
     npz, js = path.with_suffix(".npz"), path.with_suffix(".json")
-    for f in (npz, js):
-        if not f.exists():
-            raise ResultsError(f"{f} is missing")
+    staged = path.with_suffix(".next.npz")
+    if not js.exists():
+        raise ResultsError(f"{js} is missing")
     try:
-        meta = json.loads(js.read_text())
-    except json.JSONDecodeError as e:
+        meta = json.loads(js.read_bytes().decode("utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ResultsError(f"{js} is not valid JSON (truncated?): {e}") from None
-    data = npz.read_bytes()
-    if hashlib.sha256(data).hexdigest() != meta.get("sha256"):
+    if not isinstance(meta, dict):
+        raise ResultsError(f"{js} is not a results description (expected a JSON object)")
+    want = meta.pop("meta_sha256", None)
+    if want is not None and want != _meta_digest(meta):
+        raise ResultsError(f"{js} fails its integrity check (its content was edited or damaged)")
+    data = None
+    for f in (npz, staged):  # staged: killed between the commit and the final rename
+        if f.exists():
+            d = f.read_bytes()
+            if hashlib.sha256(d).hexdigest() == meta.get("sha256"):
+                data = d
+                break
+    if data is None:
+        if not npz.exists():
+            raise ResultsError(f"{npz} is missing")
         raise ResultsError(f"{npz} fails its integrity check (sha256 differs from {js.name})")
     try:
         with np.load(io.BytesIO(data)) as z:
@@ -175,9 +216,12 @@ def _read_config(path: Path) -> dict:
     if not cfg_file.exists():
         return {}
     try:
-        return json.loads(cfg_file.read_text())
-    except json.JSONDecodeError as e:
+        cfg = json.loads(cfg_file.read_bytes().decode("utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ResultsError(f"{cfg_file} is not valid JSON: {e}") from None
+    if not isinstance(cfg, dict):
+        raise ResultsError(f"{cfg_file} is not a configuration (expected a JSON object)")
+    return cfg
 
 
 def load(path):
@@ -198,6 +242,8 @@ def load(path):
     loaded = []
     for d in dirs:
         arrays, meta = load_arrays(d / "results")
+        if not isinstance(meta.get("dims"), dict):
+            raise ResultsError(f"{d}/results.json has no 'dims' (not written by these programs?)")
         for name in meta["dims"]:
             if name not in arrays:
                 raise ResultsError(f"{d}/results.npz lacks variable {name!r}")

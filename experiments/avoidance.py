@@ -180,9 +180,11 @@ def resolve_config(config_file: str | None = None, sets: list[str] = (), **cli) 
         if not p.exists():
             raise ConfigError(f"--config {p}: no such file")
         try:
-            data = json.loads(p.read_text())
-        except json.JSONDecodeError as e:
+            data = json.loads(p.read_bytes().decode("utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
             raise ConfigError(f"--config {p} is not valid JSON: {e}") from None
+        except OSError as e:  # a directory, unreadable
+            raise ConfigError(f"--config {p}: cannot read: {e.strerror or e}") from None
         if not isinstance(data, dict):
             raise ConfigError(f"--config {p}: expected a JSON object of sections or keys")
         for k, v in data.items():
@@ -204,7 +206,19 @@ def resolve_config(config_file: str | None = None, sets: list[str] = (), **cli) 
 
 
 def validate_config(cfg: dict) -> None:
-    from dcsjax.validation import check_choice, check_int, check_real
+    from dcsjax.validation import ConfigError, check_choice, check_int, check_real
+
+    # every key holds one value: a list would reach the libraries as a batch of
+    # hyper-parameters and fail at trace time (or broadcast silently); sweeps are
+    # experiments.sweep's job (--grid)
+    for sec, d in DEFAULTS.items():
+        for k in d:
+            v = cfg[sec][k]
+            if isinstance(v, list | tuple | dict):
+                raise ConfigError(
+                    f"{sec}.{k} = {json.dumps(v)} must be a single value, not a "
+                    f"{type(v).__name__} (sweep values with python -m experiments.sweep --grid)"
+                )
 
     for (sec, k), (lo, hi) in INTS.items():
         check_int(f"{sec}.{k}", cfg[sec][k], lo=lo, hi=hi)
@@ -702,8 +716,18 @@ def train(
                 f"{out}: the checkpoint was written with a different configuration; resume with "
                 "the same options (the saved config is in config.json)"
             )
-        chunk0 = meta["chunk"] + 1
-        evals = meta["evals"]
+        saved_chunk, evals = meta.get("chunk"), meta.get("evals")
+        if (
+            not isinstance(saved_chunk, int)
+            or not 0 <= saved_chunk < n_chunks_max
+            or not isinstance(evals, list)
+            or len(evals) != saved_chunk + 1
+        ):
+            raise R.ResultsError(
+                f"{ck.with_suffix('.json')}: chunk {saved_chunk!r} does not match its "
+                "evaluations (edited or damaged?); refusing to resume from it"
+            )
+        chunk0 = saved_chunk + 1
         log(
             f"{prefix}resuming after chunk {meta['chunk']} ({meta['trials_min']} trials done on "
             "every run)"
@@ -1245,9 +1269,11 @@ def prepare_out(out: Path | None, resume: bool, overwrite: bool, expect: dict) -
         if not (out / "config.json").exists() or not any(out.glob("checkpoint*.json")):
             raise ConfigError(f"--resume: {out} has no checkpoint to resume from")
         try:
-            saved = json.loads((out / "config.json").read_text())
-        except json.JSONDecodeError as e:
+            saved = json.loads((out / "config.json").read_bytes().decode("utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
             raise ConfigError(f"--resume: {out}/config.json is not valid JSON: {e}") from None
+        if not isinstance(saved, dict):
+            raise ConfigError(f"--resume: {out}/config.json is not a run's configuration")
         diff = [
             d.removeprefix("config.")
             for name, want in expect.items()
