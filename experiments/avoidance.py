@@ -728,6 +728,7 @@ def train(
                 "evaluations (edited or damaged?); refusing to resume from it"
             )
         chunk0 = saved_chunk + 1
+        wall_before = float(meta.get("wall_seconds", 0.0))  # training time before the resume
         log(
             f"{prefix}resuming after chunk {meta['chunk']} ({meta['trials_min']} trials done on "
             "every run)"
@@ -735,6 +736,7 @@ def train(
     else:
         carry = prog.init(skeys, params)
         chunk0 = 0
+        wall_before = 0.0
     t_start = time.perf_counter()
     steps_done = 0
     interrupted = {"flag": False}
@@ -792,6 +794,7 @@ def train(
                     "evals": evals,
                     "config": check_cfg,
                     "trials_min": int(trials.min()),
+                    "wall_seconds": wall_before + time.perf_counter() - t_start,
                 },
             )
             chunk += 1
@@ -806,7 +809,7 @@ def train(
                 log(f"warning: stopped at run.max_steps = {max_steps} before every seed finished")
     finally:
         signal.signal(signal.SIGINT, old)
-    wall = time.perf_counter() - t_start
+    wall = wall_before + time.perf_counter() - t_start  # summed over resumes
     return {
         "carry": real(jax.device_get(carry)),
         "evals": evals,

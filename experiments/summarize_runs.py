@@ -22,6 +22,13 @@ from pathlib import Path
 import numpy as np
 
 
+def _final(x: np.ndarray) -> np.ndarray:
+    """Each seed's last evaluation (its evaluations end when its trials do; NaN after)."""
+    ok = np.isfinite(x)
+    last = np.where(ok.any(1), x.shape[1] - 1 - ok[:, ::-1].argmax(1), 0)
+    return x[np.arange(x.shape[0]), last]
+
+
 def stats_of(path: Path) -> dict:
     from dcsjax import results
     from dcsjax.stats import wilson_interval
@@ -49,8 +56,8 @@ def stats_of(path: Path) -> dict:
         "diverged": (div.mean(), wilson_interval(int(div.sum()), n)),
         "units": (float(np.median(ds.final_units.values)), int(ds.final_units.values.max())),
         "trapped": int((ds.max_trapped_run.values >= 20).sum()),
-        "speed": float(np.median(ds.eval_speed.values[:, -1])),
-        "coll100": float(np.median(ds.eval_collisions_per_100m.values[:, -1])),
+        "speed": float(np.median(_final(ds.eval_speed.values))),
+        "coll100": float(np.median(_final(ds.eval_collisions_per_100m.values))),
         "coll_last": float(np.median(coll_last)),
         "train_speed_first_last": (
             float(np.nanmedian(np.nanmean(ds.speed.values[:, :last], axis=1))),
