@@ -46,8 +46,8 @@ Decisions:
   with ``where={"beta_sigma": 0.1}`` (a value, or a list of values to keep a subset).
 * [decision] Rates are plotted at the observed fraction ``k/n``, with the (asymmetric) Wilson
   interval as the error bar.
-* [decision] A positive numeric grid axis is drawn on a log scale when its values span more than
-  one decade (``max/min > 10``), the value axis of :func:`distribution` beyond two decades;
+* [decision] A positive numeric grid axis is drawn on a log scale when its values span at least
+  one decade (``max/min >= 10``), the value axis of :func:`distribution` beyond two decades;
   ``log=True/False`` overrides. Heat-map cells are equally sized and
   ordered by value whatever the spacing, with ticks labeled by the actual values.
 """
@@ -416,7 +416,7 @@ def _auto_log(values: np.ndarray, log: bool | None, what: str, decades: float = 
     v = values[np.isfinite(values.astype(float))].astype(float)
     positive = v.size > 0 and bool(np.all(v > 0))
     if log is None:
-        return positive and v.max() / v.min() > 10.0**decades
+        return positive and v.max() / v.min() >= 10.0**decades * (1 - 1e-9)
     if log and not positive:
         raise ConfigError(f"log=True: {what} has values <= 0")
     return bool(log)

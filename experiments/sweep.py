@@ -392,14 +392,14 @@ def write_plots(out: Path, ds, axes: list[Axis], log=print) -> None:
             continue
         fig, axs = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
         by = next((b.name for b in axes if b is not a and len(b.values) <= 8), None)
-        plots.sensitivity(ds, a.name, "learned", by=by, ax=axs[0])
+        plots.sensitivity(ds, a.name, "met_criterion", by=by, ax=axs[0])
         plots.sensitivity(ds, a.name, "final_collision_rate", by=by, ax=axs[1])
         fig.savefig(pdir / f"sensitivity_{a.name}.png", dpi=110)
         plt.close(fig)
     big = [a for a in axes if len(a.values) >= 2]
     if len(big) >= 2:
         fig, ax = plt.subplots(figsize=(6, 5), layout="constrained")
-        plots.heatmap(ds, big[0].name, big[1].name, "learned", ax=ax)
+        plots.heatmap(ds, big[0].name, big[1].name, "met_criterion", ax=ax)
         fig.savefig(pdir / f"heatmap_{big[0].name}_{big[1].name}.png", dpi=110)
         plt.close(fig)
     first = big[0] if big else axes[0]
