@@ -459,7 +459,8 @@ class Program:
     # ---- one chunk of loop iterations over all seeds -------------------------------------------
 
     def _chunk(self, carry, keys, params, sim_key, n_steps: int, learn: bool, record: bool):
-        """``n_steps`` iterations for every seed; ``keys[S, 2]`` per-seed chunk keys."""
+        """``n_steps`` iterations for every seed; ``keys[S, 2]`` per-run keys (step ``s`` of a
+        run draws from ``fold_in(key, s)``, ``s`` counted in the carry)."""
         import jax
         import jax.numpy as jnp
 
@@ -471,7 +472,11 @@ class Program:
         n = keys.shape[0]
 
         def body(c, t):
-            k = jax.vmap(lambda kk: jax.random.split(jax.random.fold_in(kk, t), 3))(keys)
+            # [decision] the step's key folds in the run's own step count, not the position in
+            # the chunk, so the training records do not depend on the chunk size
+            k = jax.vmap(lambda kk, s: jax.random.split(jax.random.fold_in(kk, s), 3))(
+                keys, c["steps"]
+            )
             k_agent, k_env, k_or = k[:, 0], k[:, 1], k[:, 2]
             active = c["trial"] < target if record else jnp.ones((n,), bool)
             # 1. the agent sees s_t and r(t), learns from δ(t), draws u_t
@@ -758,7 +763,7 @@ def train(
             t0 = time.perf_counter()
             carry = prog.chunk(
                 carry,
-                _chunk_keys(skeys, chunk),
+                skeys,  # per-run keys; each step folds in the run's step count
                 params,
                 "sim_train",
                 n_steps=st.chunk_steps,

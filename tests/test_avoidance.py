@@ -155,6 +155,19 @@ def test_resume_is_bit_identical(tmp_path):
         A.train(cfg, b, resume=True, log=lambda m: None)
 
 
+def test_training_records_do_not_depend_on_the_chunk_size(tmp_path):
+    """Each step's key folds in the run's own step count, so chunks of 60 and of 45 steps
+    train the same runs: every per-trial record is bit-identical (evaluations happen after
+    each chunk, so their schedule does depend on the chunk size)."""
+    a = A.train(small_cfg(), tmp_path, log=lambda m: None)
+    cfg = small_cfg()
+    cfg["run"]["chunk_steps"] = 45
+    b = A.train(cfg, tmp_path, log=lambda m: None)
+    assert len(a["evals"]) != len(b["evals"])  # really different chunkings
+    for k in A.TRIAL_VARS:
+        np.testing.assert_array_equal(a["carry"]["buffer"][k], b["carry"]["buffer"][k])
+
+
 # ---- the whole command: results load in one call ---------------------------------------------
 
 
