@@ -1,0 +1,94 @@
+"""How far a seed's run depends on the batch it shares (prints JSON).
+
+    python -m experiments.batch_invariance [--batches 1,2,4,6,8,16,64] [--seeds 4] [--trials 200]
+
+Seed ``k`` gets the same key in every batch (``fold_in(root, k)``) and no computation mixes
+runs, so in exact arithmetic its run cannot depend on the other runs. XLA's CPU code, however,
+is compiled per batch shape, and vectorized and scalar loops can round the last bit of an
+operation differently; the chaotic closed loop (controller → robot → sonar) then amplifies a
+one-ulp difference. This program runs the first ``--seeds`` seeds inside batches of each size
+(the extra runs are seeds ``seeds, seeds+1, …``) and reports, against the largest batch:
+
+* ``identical``: whether every per-trial record of those seeds is bit-identical;
+* ``first_trial_differing``: per seed, the first trial whose record differs (-1: none);
+* ``collision_rate`` of those seeds over all trials, which should agree within noise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def run_batch(n_batch: int, trials: int, chunk_steps: int) -> dict:
+    from experiments import avoidance as A
+
+    cfg = A.resolve_config(None, [], seeds=n_batch, trials=trials, chunk_steps=chunk_steps)
+    cfg["run"]["eval_steps"] = 0
+    with tempfile.TemporaryDirectory() as d:
+        run = A.train(cfg, Path(d), log=lambda m: None, job=A.single_job(cfg, Path(d), 1))
+    return {k: np.asarray(v) for k, v in run["carry"]["buffer"].items()}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.batch_invariance")
+    ap.add_argument("--batches", default="1,2,4,6,8,16,64")
+    ap.add_argument("--seeds", type=int, default=4, help="seeds compared (the first ones)")
+    ap.add_argument("--trials", type=int, default=200)
+    ap.add_argument("--chunk-steps", type=int, default=5000)
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args(argv)
+    import jax
+
+    batches = sorted({int(b) for b in args.batches.split(",")})
+    if batches[0] < args.seeds:
+        batches = [b for b in batches if b >= args.seeds] or [args.seeds]
+    t0 = time.perf_counter()
+    bufs = {b: run_batch(b, args.trials, args.chunk_steps) for b in batches}
+    ref = bufs[batches[-1]]
+    k = args.seeds
+    rows = []
+    for b in batches:
+        buf = bufs[b]
+        differs = np.zeros((k, args.trials), bool)
+        for v in buf:
+            x, y = buf[v][:k], ref[v][:k]
+            differs |= ~((x == y) | (np.isnan(x) & np.isnan(y)))
+        first = np.where(differs.any(1), differs.argmax(1), -1)
+        rows.append(
+            {
+                "batch": b,
+                "identical": bool(not differs.any()),
+                "first_trial_differing": first.tolist(),
+                "collision_rate": float(np.nanmean(buf["collided"][:k])),
+            }
+        )
+    out = {
+        "reference_batch": batches[-1],
+        "seeds_compared": k,
+        "trials": args.trials,
+        "rows": rows,
+        "seconds": time.perf_counter() - t0,
+        "machine": {
+            "platform": platform.platform(),
+            "jax": jax.__version__,
+            "devices": [str(d) for d in jax.devices()],
+        },
+        "command": " ".join(["python -m experiments.batch_invariance", *(argv or sys.argv[1:])]),
+    }
+    text = json.dumps(out, indent=1)
+    print(text)
+    if args.out:
+        args.out.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
