@@ -554,7 +554,11 @@ def sensitivity(
     if s.attrs["metric"] == "trials_to_criterion" and budget > 0:
         ax.axhline(budget, color="0.5", ls="--", lw=1, label=f"budget ({budget} trials)")
     if use_log:
+        from matplotlib.ticker import NullFormatter
+
         ax.set_xscale("log")
+        ax.set_xticks(x, [_fmt(v) for v in xv])  # label the grid values themselves
+        ax.xaxis.set_minor_formatter(NullFormatter())
     if categorical:
         ax.set_xticks(x, [_fmt(v) for v in xv])
         ax.set_xlim(-0.5, len(x) - 0.5)

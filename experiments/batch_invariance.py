@@ -10,7 +10,9 @@ one-ulp difference. This program runs the first ``--seeds`` seeds inside batches
 (the extra runs are seeds ``seeds, seeds+1, …``) and reports, against the largest batch:
 
 * ``identical``: whether every per-trial record of those seeds is bit-identical;
-* ``first_trial_differing``: per seed, the first trial whose record differs (-1: none);
+* ``first_trial_differing``: per seed, the first trial whose record differs (-1: none), and
+  ``relative_difference_there``: the largest relative difference in that trial's record;
+* ``first_trial_outcome_differs``: the first trial whose length or collision differs;
 * ``collision_rate`` of those seeds over all trials, which should agree within noise.
 """
 
@@ -49,6 +51,7 @@ def main(argv=None) -> int:
 
     batches = sorted({int(b) for b in args.batches.split(",")})
     if batches[0] < args.seeds:
+        print(f"note: batches below --seeds {args.seeds} are skipped", file=sys.stderr)
         batches = [b for b in batches if b >= args.seeds] or [args.seeds]
     t0 = time.perf_counter()
     bufs = {b: run_batch(b, args.trials, args.chunk_steps) for b in batches}
@@ -58,15 +61,28 @@ def main(argv=None) -> int:
     for b in batches:
         buf = bufs[b]
         differs = np.zeros((k, args.trials), bool)
+        rel = np.zeros((k, args.trials))
         for v in buf:
-            x, y = buf[v][:k], ref[v][:k]
-            differs |= ~((x == y) | (np.isnan(x) & np.isnan(y)))
+            x, y = buf[v][:k].astype(np.float64), ref[v][:k].astype(np.float64)
+            d = ~((x == y) | (np.isnan(x) & np.isnan(y)))
+            differs |= d
+            with np.errstate(invalid="ignore", divide="ignore"):
+                r = np.where(d, np.abs(x - y) / np.maximum(np.abs(y), 1e-30), 0.0)
+            rel = np.maximum(rel, np.nan_to_num(r, nan=np.inf))
+        outcome = (buf["steps"][:k] != ref["steps"][:k]) | (
+            buf["collided"][:k] != ref["collided"][:k]
+        )
         first = np.where(differs.any(1), differs.argmax(1), -1)
+        first_outcome = np.where(outcome.any(1), outcome.argmax(1), -1)
         rows.append(
             {
                 "batch": b,
                 "identical": bool(not differs.any()),
                 "first_trial_differing": first.tolist(),
+                "relative_difference_there": [
+                    float(rel[i, f]) if f >= 0 else 0.0 for i, f in enumerate(first)
+                ],
+                "first_trial_outcome_differs": first_outcome.tolist(),
                 "collision_rate": float(np.nanmean(buf["collided"][:k])),
             }
         )
