@@ -184,6 +184,34 @@ def to_float32(obj):
     return obj.replace(**{n: jnp.asarray(getattr(obj, n), jnp.float32) for n in type(obj)._RANGES})
 
 
+def create_learner_params(cls, where: str, dcs, values: Mapping[str, Any]):
+    """``cls(dcs=..., **values)`` for a learner's parameters (a ``dcs`` field plus the fields of
+    ``cls._RANGES``): unknown keys, a ``dcs`` that is not a :class:`DCSParams`, out-of-range or
+    float32-overflowing values and batches of different shapes are refused (naming the field);
+    everything is converted to float32 arrays."""
+    from dcsjax.validation import check_keys
+
+    check_keys(where, values.keys(), list(cls._RANGES))
+    if dcs is not None and not isinstance(dcs, DCSParams):
+        raise ConfigError(f"{where}.dcs must be a DCSParams, got {dcs!r}")
+    obj = cls(dcs=DCSParams.create() if dcs is None else dcs.validate(), **values)
+    return validate_learner_params(obj, where)
+
+
+def validate_learner_params(obj, where: str):
+    """Validate ``obj`` (see :func:`create_learner_params`) and convert it to float32."""
+    obj.dcs.validate()
+    validate_fields(obj, where)
+    shapes = {  # one batch shape across these fields and the DCS ones
+        f"{pre}{k}": np.shape(getattr(o, k))
+        for pre, o in (("dcs.", obj.dcs), ("", obj))
+        for k in type(o)._RANGES
+        if np.ndim(getattr(o, k))
+    }
+    check_batch_shapes(where, shapes)
+    return to_float32(obj.replace(dcs=to_float32(obj.dcs)))
+
+
 # --------------------------------------------------------------------------------------------
 # State
 # --------------------------------------------------------------------------------------------

@@ -47,7 +47,7 @@ import optax
 
 from dcsjax import network as net
 from dcsjax.fuzzy import FuzzyRule, rules_to_network
-from dcsjax.validation import ConfigError, check_choice, check_int, check_keys
+from dcsjax.validation import ConfigError, check_choice, check_int
 
 LEAVES = ("mu", "sigma", "value")
 
@@ -89,26 +89,15 @@ class ReinforceParams:
     @classmethod
     def create(cls, dcs: net.DCSParams | None = None, **values) -> ReinforceParams:
         """Validate (outside jit) and convert to float32 arrays."""
-        names = [f.name for f in dataclasses.fields(cls) if f.name != "dcs"]
-        check_keys("ReinforceParams", values.keys(), names)
-        if dcs is not None and not isinstance(dcs, net.DCSParams):
-            raise ConfigError(f"ReinforceParams.dcs must be a DCSParams, got {dcs!r}")
-        obj = cls(dcs=net.DCSParams.create() if dcs is None else dcs.validate(), **values)
-        return obj.validate_and_convert()
+        return net.create_learner_params(cls, "ReinforceParams", dcs, values)._check_sigma()
 
     def validate_and_convert(self) -> ReinforceParams:
-        self.dcs.validate()
-        net.validate_fields(self, "ReinforceParams")
+        return net.validate_learner_params(self, "ReinforceParams")._check_sigma()
+
+    def _check_sigma(self) -> ReinforceParams:
         if np.any(np.asarray(self.sigma_max) <= np.asarray(self.sigma_min)):
             raise ConfigError("ReinforceParams.sigma_max must be > sigma_min")
-        shapes = {  # one batch shape across these fields and the DCS ones
-            f"{pre}{k}": np.shape(getattr(obj, k))
-            for pre, obj in (("dcs.", self.dcs), ("", self))
-            for k in type(obj)._RANGES
-            if np.ndim(getattr(obj, k))
-        }
-        net.check_batch_shapes("ReinforceParams", shapes)
-        return net.to_float32(self.replace(dcs=net.to_float32(self.dcs)))
+        return self
 
 
 @chex.dataclass(frozen=True)

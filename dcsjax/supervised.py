@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import optax
 
 from dcsjax import network as net
-from dcsjax.validation import ConfigError, check_choice, check_keys, check_real
+from dcsjax.validation import ConfigError, check_choice
 
 
 @chex.dataclass(frozen=True)
@@ -47,13 +47,15 @@ class SupervisedParams:
     learning_rate: Any = 0.1
     insert_interval: Any = 1.0
 
+    _RANGES = {
+        "learning_rate": (0.0, None, True, False),
+        "insert_interval": (1.0, None, False, False),
+    }
+
     @classmethod
     def create(cls, dcs: net.DCSParams | None = None, **values) -> SupervisedParams:
-        check_keys("SupervisedParams", values, ["learning_rate", "insert_interval"])
-        obj = cls(dcs=net.DCSParams.create() if dcs is None else dcs.validate(), **values)
-        check_real("SupervisedParams.learning_rate", obj.learning_rate, lo=0.0, lo_open=True)
-        check_real("SupervisedParams.insert_interval", obj.insert_interval, lo=1.0)
-        return jax.tree.map(lambda v: jnp.asarray(v, jnp.float32), obj)
+        """Validate (outside jit) and convert to float32 arrays."""
+        return net.create_learner_params(cls, "SupervisedParams", dcs, values)
 
 
 @chex.dataclass(frozen=True)

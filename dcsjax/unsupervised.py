@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from dcsjax import network as net
-from dcsjax.validation import check_choice, check_keys, check_real
+from dcsjax.validation import check_choice
 
 
 @chex.dataclass(frozen=True)
@@ -36,12 +36,12 @@ class VQParams:
     dcs: net.DCSParams
     insert_interval: Any = 100.0
 
+    _RANGES = {"insert_interval": (1.0, None, False, False)}
+
     @classmethod
     def create(cls, dcs: net.DCSParams | None = None, **values) -> VQParams:
-        check_keys("VQParams", values, ["insert_interval"])
-        obj = cls(dcs=net.DCSParams.create() if dcs is None else dcs.validate(), **values)
-        check_real("VQParams.insert_interval", obj.insert_interval, lo=1.0)
-        return jax.tree.map(lambda v: jnp.asarray(v, jnp.float32), obj)
+        """Validate (outside jit) and convert to float32 arrays."""
+        return net.create_learner_params(cls, "VQParams", dcs, values)
 
 
 @chex.dataclass(frozen=True)

@@ -389,3 +389,20 @@ def test_validation_before_trace():
 
 def test_config_error_is_value_error():
     assert issubclass(ConfigError, ValueError)
+
+
+@pytest.mark.parametrize("cls_path", ["supervised.SupervisedParams", "unsupervised.VQParams"])
+def test_learner_params_refuse_lists_overflow_and_wrong_dcs(cls_path):
+    import importlib
+
+    mod, name = cls_path.split(".")
+    cls = getattr(importlib.import_module(f"dcsjax.{mod}"), name)
+    # a list is one batch of values (shape (2,)), not a pytree of two scalars
+    p = cls.create(insert_interval=[1.0, 2.0])
+    assert np.shape(p.insert_interval) == (2,) and p.insert_interval.dtype == np.float32
+    with pytest.raises(ConfigError, match=rf"{name}.insert_interval .* float32"):
+        cls.create(insert_interval=1e39)
+    with pytest.raises(ConfigError, match=rf"{name}.dcs must be a DCSParams"):
+        cls.create(dcs=5)
+    with pytest.raises(ConfigError, match="different shapes"):
+        cls.create(insert_interval=[1.0, 2.0], dcs=DCSParams.create(d=[0.5, 0.6, 0.7]))
