@@ -14,3 +14,31 @@ def broadcast(tree, n: int):
 def stack(trees):
     """Stack a sequence of equal-structured pytrees along a new leading axis."""
     return jax.tree.map(lambda *v: jnp.stack(v), *trees)
+
+
+def apply_where(fn, mask, carry, args=(), arg_axes=None, cap: int | None = None):
+    """``vmap(fn)(carry, *args)`` for the rows where ``mask`` holds; the other rows of ``carry``
+    are returned unchanged (``fn`` must return a pytree shaped like one row of ``carry``).
+
+    The indices of the masked rows are compacted into fixed-size passes of ``cap`` rows
+    processed by a ``lax.while_loop`` until none is left (zero passes when the mask is empty),
+    so the cost follows the number of masked rows, not the batch — the point where a masked
+    ``vmap`` would run ``fn`` for every row. ``arg_axes``: per entry of ``args``, 0 (batched
+    along the rows) or ``None`` (shared).
+    """
+    n = mask.shape[0]
+    cap = min(cap or max(4, n // 32), n)
+    arg_axes = (0,) * len(args) if arg_axes is None else tuple(arg_axes)
+
+    def body(c):
+        cur, rem = c
+        (idx,) = jnp.nonzero(rem, size=cap, fill_value=n)
+        gi = jnp.minimum(idx, n - 1)
+        take = lambda x: x[gi]  # noqa: E731
+        sub = [a if ax is None else jax.tree.map(take, a) for a, ax in zip(args, arg_axes)]
+        out = jax.vmap(fn, in_axes=(0, *arg_axes))(jax.tree.map(take, cur), *sub)
+        put = lambda full, part: full.at[idx].set(part, mode="drop")  # noqa: E731
+        return jax.tree.map(put, cur, out), rem.at[idx].set(False, mode="drop")
+
+    out, _ = jax.lax.while_loop(lambda c: jnp.any(c[1]), body, (carry, mask))
+    return out

@@ -39,17 +39,40 @@ import numpy as np
 INF = math.inf
 
 AGENT_FIELDS = (
-    "trace", "prev_act", "prev_u", "prev_mu", "prev_sigma", "prev_value", "prev_bmu",
-    "prev_valid", "step", "diverged", "diverged_at",
+    "trace",
+    "prev_act",
+    "prev_u",
+    "prev_mu",
+    "prev_sigma",
+    "prev_value",
+    "prev_bmu",
+    "prev_valid",
+    "step",
+    "diverged",
+    "diverged_at",
 )
 NET_FIELDS = ("centers", "active", "lateral", "resource")
 OUTPUT_FIELDS = ("mu", "sigma", "value")
 PARAM_FIELDS = (
-    "beta", "beta_mu", "beta_sigma", "gamma", "lambda_", "sigma_min", "sigma_max",
-    "value_bound", "insert_interval",
+    "beta",
+    "beta_mu",
+    "beta_sigma",
+    "gamma",
+    "lambda_",
+    "sigma_min",
+    "sigma_max",
+    "value_bound",
+    "insert_interval",
 )
 DCS_FIELDS = (
-    "d", "alpha", "theta", "eps_b", "eps_n", "resource_decay", "err_threshold", "act_threshold",
+    "d",
+    "alpha",
+    "theta",
+    "eps_b",
+    "eps_n",
+    "resource_decay",
+    "err_threshold",
+    "act_threshold",
 )
 
 
@@ -143,8 +166,14 @@ def forward(st: dict, x, p: dict) -> dict:
     act = np.array([v / max(total, 1e-30) for v in h])
     rbf_bmu = math.exp(-sq[bmu] / d2) if any_active else 0.0
     return {
-        "bmu": bmu, "second": second, "has_second": has_second, "any_active": any_active,
-        "sq": sq, "nh": nh, "act": act, "rbf_bmu": rbf_bmu,
+        "bmu": bmu,
+        "second": second,
+        "has_second": has_second,
+        "any_active": any_active,
+        "sq": sq,
+        "nh": nh,
+        "act": act,
+        "rbf_bmu": rbf_bmu,
     }
 
 
@@ -269,13 +298,19 @@ def insert_error_driven(st: dict, p: dict) -> bool:
         return False
     tl, tn = tau[l_], tau[n_]
     g = tn / max(tl + tn, 1e-30)
-    center = [st["centers"][l_, k] + g * (st["centers"][n_, k] - st["centers"][l_, k])
-              for k in range(st["centers"].shape[1])]
+    center = [
+        st["centers"][l_, k] + g * (st["centers"][n_, k] - st["centers"][l_, k])
+        for k in range(st["centers"].shape[1])
+    ]
     outs = {
-        "mu": [st["mu"][l_, i] + g * (st["mu"][n_, i] - st["mu"][l_, i])
-               for i in range(st["mu"].shape[1])],
-        "sigma": [st["sigma"][l_, i] + g * (st["sigma"][n_, i] - st["sigma"][l_, i])
-                  for i in range(st["sigma"].shape[1])],
+        "mu": [
+            st["mu"][l_, i] + g * (st["mu"][n_, i] - st["mu"][l_, i])
+            for i in range(st["mu"].shape[1])
+        ],
+        "sigma": [
+            st["sigma"][l_, i] + g * (st["sigma"][n_, i] - st["sigma"][l_, i])
+            for i in range(st["sigma"].shape[1])
+        ],
         "value": st["value"][l_] + g * (st["value"][n_] - st["value"][l_]),
     }
     d_l, d_n = 0.5 * (1.0 - g) * tl, 0.5 * g * tn
@@ -302,8 +337,9 @@ def insert_distance_driven(st: dict, x, fwd: dict, p: dict) -> bool:
     h_b, b = now["rbf_bmu"], now["bmu"]
     theta = {
         "mu": [(1.0 + h_b) * y["mu"][i] - h_b * st["mu"][b, i] for i in range(len(y["mu"]))],
-        "sigma": [(1.0 + h_b) * y["sigma"][i] - h_b * st["sigma"][b, i]
-                  for i in range(len(y["sigma"]))],
+        "sigma": [
+            (1.0 + h_b) * y["sigma"][i] - h_b * st["sigma"][b, i] for i in range(len(y["sigma"]))
+        ],
         "value": (1.0 + h_b) * y["value"] - h_b * st["value"][b],
     }
     links = [i == b and now["any_active"] for i in range(len(st["active"]))]
@@ -464,8 +500,12 @@ def controller_step(
     for a in st["active"]:
         units += int(a)
     info = {
-        "td_error": delta, "value": value, "mu": mu, "sigma": sigma,
-        "inserted": bool(ins_e or ins_d), "units": units,
+        "td_error": delta,
+        "value": value,
+        "mu": mu,
+        "sigma": sigma,
+        "inserted": bool(ins_e or ins_d),
+        "units": units,
     }
     return st, u, info
 
@@ -487,19 +527,31 @@ def psi(readings, x_min: float, x_max: float, trigger) -> float:
     return num / den
 
 
-def prior_state(n_max: int, obs_dim: int, x_free: float, v0: float, sigma_v0: float,
-                sigma_w0: float) -> dict:
+def prior_state(
+    n_max: int, obs_dim: int, x_free: float, v0: float, sigma_v0: float, sigma_w0: float
+) -> dict:
     """The agent of eq. 16 in the :func:`agent_to_numpy` layout: one rule at the free-space
     reading (all sonars at ``x_free``) → (v0, 0) with certainties (σ_v⁰, σ_ω⁰), V = 0."""
     a_dim = 2
     st = {
-        "centers": np.zeros((n_max, obs_dim)), "active": np.zeros(n_max, bool),
-        "lateral": np.zeros((n_max, n_max)), "resource": np.zeros(n_max),
-        "mu": np.zeros((n_max, a_dim)), "sigma": np.zeros((n_max, a_dim)),
-        "value": np.zeros(n_max), "trace": np.zeros(n_max), "prev_act": np.zeros(n_max),
-        "prev_u": np.zeros(a_dim), "prev_mu": np.zeros(a_dim), "prev_sigma": np.ones(a_dim),
-        "prev_value": 0.0, "prev_bmu": 0, "prev_valid": False, "step": 0,
-        "diverged": False, "diverged_at": -1,
+        "centers": np.zeros((n_max, obs_dim)),
+        "active": np.zeros(n_max, bool),
+        "lateral": np.zeros((n_max, n_max)),
+        "resource": np.zeros(n_max),
+        "mu": np.zeros((n_max, a_dim)),
+        "sigma": np.zeros((n_max, a_dim)),
+        "value": np.zeros(n_max),
+        "trace": np.zeros(n_max),
+        "prev_act": np.zeros(n_max),
+        "prev_u": np.zeros(a_dim),
+        "prev_mu": np.zeros(a_dim),
+        "prev_sigma": np.ones(a_dim),
+        "prev_value": 0.0,
+        "prev_bmu": 0,
+        "prev_valid": False,
+        "step": 0,
+        "diverged": False,
+        "diverged_at": -1,
     }
     st["centers"][0, :] = x_free
     st["active"][0] = True
@@ -582,8 +634,7 @@ def numpy_training_loop(
     obs = robot.readings(robot.distances(robot.pose))
     reward, done, terminal = 0.0, False, False
     psi_old = psi(obs, x_min, x_max, trig)
-    acc = dict.fromkeys(("steps", "reinf", "td2", "tdn", "dist", "speed", "sv", "sw", "coll"),
-                        0.0)
+    acc = dict.fromkeys(("steps", "reinf", "td2", "tdn", "dist", "speed", "sv", "sw", "coll"), 0.0)
     records: list[dict] = []
     t_ctl = t_sim = 0.0
     t0 = time.perf_counter()
@@ -591,8 +642,9 @@ def numpy_training_loop(
         ta = time.perf_counter()
         # 1. the agent sees s_t and r(t), learns from δ(t), draws u_t
         had_prev = agent["prev_valid"]
-        agent, u, info = controller_step(agent, obs, reward, done, terminal, p, True,
-                                         rng.standard_normal(2), kohonen_mode)
+        agent, u, info = controller_step(
+            agent, obs, reward, done, terminal, p, True, rng.standard_normal(2), kohonen_mode
+        )
         tb = time.perf_counter()
         if had_prev:
             acc["td2"] += info["td_error"] ** 2
@@ -600,12 +652,19 @@ def numpy_training_loop(
         # 2. a trial that ended at s_t is recorded now
         if done:
             steps = max(acc["steps"], 1.0)
-            records.append({
-                "collided": acc["coll"], "steps": acc["steps"], "reinforcement": acc["reinf"],
-                "td_error": acc["td2"] / max(acc["tdn"], 1.0), "units": info["units"],
-                "distance": acc["dist"], "speed": acc["speed"] / steps,
-                "sigma_v": acc["sv"] / steps, "sigma_w": acc["sw"] / steps,
-            })
+            records.append(
+                {
+                    "collided": acc["coll"],
+                    "steps": acc["steps"],
+                    "reinforcement": acc["reinf"],
+                    "td_error": acc["td2"] / max(acc["tdn"], 1.0),
+                    "units": info["units"],
+                    "distance": acc["dist"],
+                    "speed": acc["speed"] / steps,
+                    "sigma_v": acc["sv"] / steps,
+                    "sigma_w": acc["sw"] / steps,
+                }
+            )
             acc = dict.fromkeys(acc, 0.0)
         # 3. the simulator: orientation behaviour (done) or drive
         tc = time.perf_counter()

@@ -123,6 +123,18 @@ class AgentState:
     diverged_at: jax.Array  # step at which divergence was flagged, -1 if never
 
 
+class GrowRequest(NamedTuple):
+    """What the growth phase of a step needs (see :meth:`ReinforceDCS.step` with
+    ``grow=False`` and :meth:`ReinforceDCS.grow_where`)."""
+
+    obs: jax.Array  # s_t, the distance-driven candidate
+    act: jax.Array  # activations at s_t before this step's updates
+    rbf_bmu: jax.Array
+    any_active: jax.Array
+    accept: jax.Array  # the step's updates were accepted (learning, not diverged)
+    try_err: jax.Array  # an error-driven insertion is due this step
+
+
 class StepInfo(NamedTuple):
     td_error: jax.Array  # δ(t) (0 when there was no previous action)
     value: jax.Array  # V(s_t) as computed before the update
@@ -238,7 +250,8 @@ class ReinforceDCS:
         terminal: jax.Array,
         params: ReinforceParams,
         learn: bool | jax.Array = True,
-    ) -> tuple[AgentState, jax.Array, StepInfo]:
+        grow: bool = True,
+    ):
         """Observe ``s_t`` and ``r(t)``, learn from ``δ(t)``, and draw ``u_t``.
 
         Args:
@@ -249,8 +262,13 @@ class ReinforceDCS:
             from; the next call starts a new trial.
           terminal: ``s_t`` is terminal (collision): ``V(s_t) = 0`` in the TD error.
           learn: ``False`` freezes every update (evaluation).
+          grow: (static) ``False`` leaves out the growth phase and also returns the
+            :class:`GrowRequest` for it, so a batch can run the growth only for the agents that
+            may insert (:meth:`grow_where`); ``step(grow=False)`` followed by :meth:`grow` is
+            the same computation as ``step()``.
 
-        Returns the new state, the action ``u_t`` (unclipped) and a :class:`StepInfo`.
+        Returns the new state, the action ``u_t`` (unclipped) and a :class:`StepInfo` (plus the
+        :class:`GrowRequest` when ``grow=False``).
         """
         p = params
         obs = jnp.asarray(obs, jnp.float32)
@@ -287,11 +305,10 @@ class ReinforceDCS:
         # ---- topology and centers at s_t (gated by `accept`) ----
         n1 = net.hebbian(n1, fwd, p.dcs, do=accept)
         n1 = net.kohonen(n1, obs, fwd, p.dcs, self.kohonen, do=accept)
-        # ---- growth ----
+        # ---- growth (below, or for only the agents that may insert: grow_where) ----
         try_err = accept & net.insertion_due(state.step, p.insert_interval)
-        n1, ins_e = net.insert_error_driven(n1, p.dcs, do=try_err)
-        n1, ins_d = net.insert_distance_driven(n1, obs, fwd, p.dcs, do=accept & ~ins_e.inserted)
-        new_net = _floor_sigma(n1, p.sigma_min)
+        req = GrowRequest(obs, fwd.act, fwd.rbf_bmu, fwd.any_active, accept, try_err)
+        new_net = n1
         new_opt = opt_state
 
         # ---- act: u_t ~ N(μ, σ²) (eq. 10) ----
@@ -319,10 +336,63 @@ class ReinforceDCS:
             value=value,
             mu=mu,
             sigma=sigma,
-            inserted=ins_e.inserted | ins_d.inserted,
+            inserted=jnp.zeros((), bool),
             units=new_net.n_units,
         )
-        return new, u, info
+        if not grow:
+            return new, u, info, req
+        new, inserted = self.grow(new, req, p)
+        return new, u, info._replace(inserted=inserted, units=new.net.n_units)
+
+    # ---- growth ----------------------------------------------------------------------------
+
+    def grow(self, state: AgentState, req: GrowRequest, params: ReinforceParams):
+        """The growth phase of a step (§2.2): error-driven insertion when due, else
+        distance-driven insertion at ``s_t`` when no unit responds (output kept continuous);
+        then the σ floor. Returns the new state and whether a unit was inserted."""
+        p = params
+        fwd = net.Forward(
+            bmu=None,
+            second=None,
+            has_second=None,
+            any_active=req.any_active,
+            sqdist=None,
+            nh=None,
+            act=req.act,
+            rbf_bmu=req.rbf_bmu,
+        )
+        n1, ins_e = net.insert_error_driven(state.net, p.dcs, do=req.try_err)
+        n1, ins_d = net.insert_distance_driven(
+            n1, req.obs, fwd, p.dcs, do=req.accept & ~ins_e.inserted
+        )
+        return state.replace(net=_floor_sigma(n1, p.sigma_min)), ins_e.inserted | ins_d.inserted
+
+    def may_grow(self, state: AgentState, req: GrowRequest, params: ReinforceParams):
+        """Whether :meth:`grow` can change ``state`` (False: it is a no-op): a free slot and an
+        error-driven insertion due or no unit responding to ``s_t``."""
+        _, room = net.free_slot(state.net)
+        far = (req.rbf_bmu < params.dcs.act_threshold) | ~req.any_active
+        return room & (req.try_err | (req.accept & far))
+
+    def grow_where(self, states, reqs, params, params_axis=None, pass_size: int | None = None):
+        """:meth:`grow` for a batch, computed only for the agents where :meth:`may_grow` holds
+        (for the others it is a no-op): their rows are compacted into passes of
+        ``pass_size`` (default ``max(4, batch // 32)``) **[decision]**, as the simulator's
+        orientation pass. Under ``vmap`` a masked insertion costs as much as a real one, so
+        this saves the growth phase for the many agents that do not insert."""
+        from dcsjax.batching import apply_where
+
+        mask = jax.vmap(self.may_grow, in_axes=(0, 0, params_axis))(states, reqs, params)
+        n = mask.shape[0]
+        cap = min(pass_size or max(4, n // 32), n)
+        return apply_where(
+            lambda st, rq, pp: self.grow(st, rq, pp)[0],
+            mask,
+            states,
+            (reqs, params),
+            arg_axes=(0, params_axis),
+            cap=cap,
+        )
 
 
 def _floor_sigma(n: net.DCSState, sigma_min) -> net.DCSState:

@@ -480,7 +480,8 @@ class Program:
             k_agent, k_env, k_or = k[:, 0], k[:, 1], k[:, 2]
             active = c["trial"] < target if record else jnp.ones((n,), bool)
             # 1. the agent sees s_t and r(t), learns from δ(t), draws u_t
-            agent, u, info = jax.vmap(ctl.step, in_axes=(0, 0, 0, 0, 0, 0, p_ax, 0))(
+            step = functools.partial(ctl.step, grow=False)
+            agent, u, info, req = jax.vmap(step, in_axes=(0, 0, 0, 0, 0, 0, p_ax, 0))(
                 k_agent,
                 c["agent"],
                 c["sim"].readings,
@@ -490,6 +491,8 @@ class Program:
                 p_agent,
                 active & learn,
             )
+            # growth only for the agents that may insert (a compacted pass; the same result)
+            agent = ctl.grow_where(agent, req, p_agent, params_axis=p_ax)
             acc = dict(c["acc"])
             had_prev = c["agent"].prev_valid
             acc["td2"] = acc["td2"] + jnp.where(had_prev, info.td_error**2, 0.0)

@@ -66,8 +66,12 @@ def bench_jax(env, params, n, n_steps, repeats, mode):
         t0 = time.perf_counter()
         state, n_done = jax.block_until_ready(run(jax.random.key(2 + r), state))
         best = min(best, time.perf_counter() - t0)
-    return {"steps_per_s": n * n_steps / best, "seconds": best, "compile_s": compile_s,
-            "trial_ends_per_step": float(n_done) / (n * n_steps)}
+    return {
+        "steps_per_s": n * n_steps / best,
+        "seconds": best,
+        "compile_s": compile_s,
+        "trial_ends_per_step": float(n_done) / (n * n_steps),
+    }
 
 
 def bench_numpy(params, config, n_steps):
@@ -97,12 +101,21 @@ def main(argv=None):
 
     ref = bench_numpy(params, config, 100 if args.quick else 1000)
     out = {
-        "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
-                    "processor": platform.processor(), "jax": jax.__version__,
-                    "backend": jax.default_backend()},
-        "setup": {"world": "training", "sonar": "realistic", "max_segments":
-                  config.max_segments, "n_substeps": config.n_substeps,
-                  "steps_per_scan": n_steps, "policy": "random"},
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "jax": jax.__version__,
+            "backend": jax.default_backend(),
+        },
+        "setup": {
+            "world": "training",
+            "sonar": "realistic",
+            "max_segments": config.max_segments,
+            "n_substeps": config.n_substeps,
+            "steps_per_scan": n_steps,
+            "policy": "random",
+        },
         "numpy_one_robot": ref,
         "jax": [],
     }
@@ -113,10 +126,16 @@ def main(argv=None):
             row[mode] = r
             row[f"{mode}_ratio_to_numpy"] = r["steps_per_s"] / ref["steps_per_s"]
         out["jax"].append(row)
-        print(json.dumps({"batch": n, "batch_step_steps_per_s":
-                          round(row["batch_step"]["steps_per_s"]),
-                          "vmap_step_steps_per_s": round(row["vmap_step"]["steps_per_s"])}),
-              flush=True)
+        print(
+            json.dumps(
+                {
+                    "batch": n,
+                    "batch_step_steps_per_s": round(row["batch_step"]["steps_per_s"]),
+                    "vmap_step_steps_per_s": round(row["vmap_step"]["steps_per_s"]),
+                }
+            ),
+            flush=True,
+        )
     print(json.dumps(out, indent=2))
     return out
 

@@ -116,8 +116,12 @@ class CompileLog(logging.Handler):
             m = _RE_COMPILING.search(msg)
             if m and name in m.group(1):
                 out["compilations"] += 1
-            for rx, key in ((_RE_TRACE, "trace_s"), (_RE_TRACE2, "trace_s"),
-                            (_RE_LOWER, "lower_s"), (_RE_XLA, "compile_s")):
+            for rx, key in (
+                (_RE_TRACE, "trace_s"),
+                (_RE_TRACE2, "trace_s"),
+                (_RE_LOWER, "lower_s"),
+                (_RE_XLA, "compile_s"),
+            ):
                 m = rx.search(msg)
                 if m and name in m.group(1):
                     out[key] += float(m.group(2))
@@ -158,8 +162,12 @@ def tree_nbytes(tree) -> int:
     """Sum of ``nbytes`` over the leaves of ``tree``."""
     import jax
 
-    return int(sum(x.nbytes if hasattr(x, "nbytes") else np.asarray(x).nbytes
-                   for x in jax.tree.leaves(tree)))
+    return int(
+        sum(
+            x.nbytes if hasattr(x, "nbytes") else np.asarray(x).nbytes
+            for x in jax.tree.leaves(tree)
+        )
+    )
 
 
 def peak_rss_bytes() -> int:
@@ -224,8 +232,15 @@ def bench_jax(n_seeds: int, n_steps: int, repeats: int, trials: int, sets=(), lo
     skeys = seed_keys(cfg["run"]["root_seed"], st.n_seeds)
 
     def chunk(carry, i, p):
-        return prog.chunk(carry, _chunk_keys(skeys, i), p, "sim_train", n_steps=st.chunk_steps,
-                          learn=True, record=True)
+        return prog.chunk(
+            carry,
+            _chunk_keys(skeys, i),
+            p,
+            "sim_train",
+            n_steps=st.chunk_steps,
+            learn=True,
+            record=True,
+        )
 
     with compile_logging() as clog:
         carry = _block(prog.init(skeys, params))
@@ -277,8 +292,9 @@ def bench_jax(n_seeds: int, n_steps: int, repeats: int, trials: int, sets=(), lo
             "compilations_logged": comp2["compilations"],
             "jit_cache_size_before": cache0,
             "jit_cache_size_after": cache1,
-            "recompiled": bool(comp2["compilations"] > 0
-                               or (cache0 is not None and cache1 != cache0)),
+            "recompiled": bool(
+                comp2["compilations"] > 0 or (cache0 is not None and cache1 != cache0)
+            ),
         },
         "state_bytes_per_seed": total / n_seeds,
         "agent_bytes_per_seed": agent_b / n_seeds,
@@ -291,9 +307,11 @@ def bench_jax(n_seeds: int, n_steps: int, repeats: int, trials: int, sets=(), lo
         "peak_rss_bytes": peak_rss_bytes(),
     }
     if log:
-        log(f"seeds {n_seeds:5d} x {st.chunk_steps} steps: {row['agent_steps_per_s']:,.0f} "
+        log(
+            f"seeds {n_seeds:5d} x {st.chunk_steps} steps: {row['agent_steps_per_s']:,.0f} "
             f"agent-steps/s, first call {first:.1f} s, recompiled for new values: "
-            f"{row['changed_hyperparameters']['recompiled']}")
+            f"{row['changed_hyperparameters']['recompiled']}"
+        )
     return row
 
 
@@ -303,8 +321,9 @@ def bench_numpy(n_steps: int, trials: int, sets=()) -> dict:
 
     cfg = make_config(1, max(10, n_steps), trials, sets)
     st = static_of(cfg)
-    out = numpy_training_loop(n_steps, seed=0, params=build_params(cfg), n_max=st.n_max,
-                              kohonen_mode=st.kohonen)
+    out = numpy_training_loop(
+        n_steps, seed=0, params=build_params(cfg), n_max=st.n_max, kohonen_mode=st.kohonen
+    )
     out["precision"] = "float64"
     return out
 
@@ -315,8 +334,16 @@ def bench_numpy(n_steps: int, trials: int, sets=()) -> dict:
 
 
 def end_to_end(n_seeds: int, trials: int, sets=(), log=None) -> dict:
-    cmd = [sys.executable, "-m", "experiments.avoidance", "--seeds", str(n_seeds), "--trials",
-           str(trials), "--no-plots"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "experiments.avoidance",
+        "--seeds",
+        str(n_seeds),
+        "--trials",
+        str(trials),
+        "--no-plots",
+    ]
     for s in sets:
         cmd += ["--set", s]
     with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
@@ -331,7 +358,7 @@ def end_to_end(n_seeds: int, trials: int, sets=(), log=None) -> dict:
     start = text.rfind("\n{")
     if start >= 0 or text.startswith("{"):
         with contextlib.suppress(json.JSONDecodeError):
-            summary = json.loads(text[start + 1 if start >= 0 else 0:])
+            summary = json.loads(text[start + 1 if start >= 0 else 0 :])
     child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     return {
         "command": " ".join(["python", *cmd[1:], "--out", "<tmp>"]),
@@ -352,12 +379,16 @@ def end_to_end(n_seeds: int, trials: int, sets=(), log=None) -> dict:
 def _per_step(ts, k_steps, batch) -> dict:
     """Median (and, as a check on a busy machine, minimum) time per scan iteration."""
     med = statistics.median(ts)
-    return {"us_per_step": med / k_steps * 1e6, "us_per_step_min": min(ts) / k_steps * 1e6,
-            "ns_per_agent_step": med / (k_steps * batch) * 1e9}
+    return {
+        "us_per_step": med / k_steps * 1e6,
+        "us_per_step_min": min(ts) / k_steps * 1e6,
+        "ns_per_agent_step": med / (k_steps * batch) * 1e9,
+    }
 
 
-def profile(batch: int, k_steps: int, repeats: int, trials: int, warm_steps: int, sets=(),
-            log=None) -> dict:
+def profile(
+    batch: int, k_steps: int, repeats: int, trials: int, warm_steps: int, sets=(), log=None
+) -> dict:
     import jax
     import jax.numpy as jnp
 
@@ -380,15 +411,27 @@ def profile(batch: int, k_steps: int, repeats: int, trials: int, warm_steps: int
     params = build_params(cfg)
     skeys = seed_keys(cfg["run"]["root_seed"], batch)
     carry = prog.init(skeys, params)
-    carry = _block(prog.chunk(carry, _chunk_keys(skeys, 0), params, "sim_train",
-                              n_steps=warm_steps, learn=True, record=True))
+    carry = _block(
+        prog.chunk(
+            carry,
+            _chunk_keys(skeys, 0),
+            params,
+            "sim_train",
+            n_steps=warm_steps,
+            learn=True,
+            record=True,
+        )
+    )
     trial_rate = float(np.asarray(carry["trial"]).sum()) / (batch * warm_steps)
     ctl, env = prog.ctl, prog.env
     p_agent, p_sim = params["agent"], params["sim_train"]
     # per-iteration keys, precomputed: [K, B, 3, 2] as the chunk derives them
     base = _chunk_keys(skeys, 1)
-    all_keys = jax.jit(lambda b: jax.vmap(lambda t: jax.vmap(
-        lambda kk: jax.random.split(jax.random.fold_in(kk, t), 3))(b))(jnp.arange(k_steps)))(base)
+    all_keys = jax.jit(
+        lambda b: jax.vmap(
+            lambda t: jax.vmap(lambda kk: jax.random.split(jax.random.fold_in(kk, t), 3))(b)
+        )(jnp.arange(k_steps))
+    )(base)
     rng = np.random.default_rng(0)
     n_mask = max(1, int(round(trial_rate * batch)))
     mask_real = np.zeros(batch, bool)
@@ -402,8 +445,9 @@ def profile(batch: int, k_steps: int, repeats: int, trials: int, warm_steps: int
     u_exec = jnp.clip(agent.prev_u, lo, hi)
     learn_arr = jnp.ones((batch,), bool)
     v_step = jax.vmap(ctl.step, in_axes=(0, 0, 0, 0, 0, 0, None, 0))
-    v_step_off = jax.vmap(functools.partial(ctl.step, learn=False),
-                          in_axes=(0, 0, 0, 0, 0, 0, None))
+    v_step_off = jax.vmap(
+        functools.partial(ctl.step, learn=False), in_axes=(0, 0, 0, 0, 0, 0, None)
+    )
 
     def timed(fn, init, xs=all_keys):
         run = jax.jit(lambda c, x: jax.lax.scan(lambda c, k: (fn(c, k), None), c, x)[0])
@@ -417,8 +461,18 @@ def profile(batch: int, k_steps: int, repeats: int, trials: int, warm_steps: int
 
     def full_step():
         keys = _chunk_keys(skeys, 2)
-        f = lambda: prog.chunk(carry, keys, params, "sim_train", n_steps=k_steps,  # noqa: E731
-                               learn=True, record=True)
+
+        def f():
+            return prog.chunk(
+                carry,
+                keys,
+                params,
+                "sim_train",
+                n_steps=k_steps,  # noqa: E731
+                learn=True,
+                record=True,
+            )
+
         _block(f())
         ts = []
         for _ in range(repeats):
@@ -432,30 +486,50 @@ def profile(batch: int, k_steps: int, repeats: int, trials: int, warm_steps: int
         return c + k[:, 0, 0]
 
     def step_core(c, k):
-        term, _, info, _ = jax.vmap(env.step_core, in_axes=(0, 0, 0, None))(k[:, 1], c, u_exec,
-                                                                             p_sim)
+        term, _, info, _ = jax.vmap(env.step_core, in_axes=(0, 0, 0, None))(
+            k[:, 1], c, u_exec, p_sim
+        )
         return term
 
     def sonar(c, k):
         d = jax.vmap(simlib.sonar_distances, in_axes=(0, None))(c["pose"], p_sim)
-        return {"pose": c["pose"].at[:, 2].add(1e-3),
-                "acc": c["acc"] + jnp.sum(jnp.minimum(d, 100.0), axis=1)}
+        return {
+            "pose": c["pose"].at[:, 2].add(1e-3),
+            "acc": c["acc"] + jnp.sum(jnp.minimum(d, 100.0), axis=1),
+        }
 
     def policy(c, k):
-        mu, sigma, v, _ = jax.vmap(ctl.policy, in_axes=(0, 0, None))(c["agent"], c["obs"],
-                                                                      p_agent)
-        return {"agent": c["agent"], "obs": c["obs"] + 1e-6 * (mu[:, :1] + sigma[:, :1]
-                                                               + v[:, None])}
+        mu, sigma, v, _ = jax.vmap(ctl.policy, in_axes=(0, 0, None))(c["agent"], c["obs"], p_agent)
+        return {
+            "agent": c["agent"],
+            "obs": c["obs"] + 1e-6 * (mu[:, :1] + sigma[:, :1] + v[:, None]),
+        }
 
     def ctl_step(learn):
         def f(c, k):
             if learn:  # a traced per-seed flag, as in the program
-                a, u, _ = v_step(k[:, 0], c["agent"], obs, carry["reward"], carry["done"],
-                                 carry["terminal"], p_agent, learn_arr)
+                a, u, _ = v_step(
+                    k[:, 0],
+                    c["agent"],
+                    obs,
+                    carry["reward"],
+                    carry["done"],
+                    carry["terminal"],
+                    p_agent,
+                    learn_arr,
+                )
             else:  # statically off: XLA drops the updates
-                a, u, _ = v_step_off(k[:, 0], c["agent"], obs, carry["reward"], carry["done"],
-                                     carry["terminal"], p_agent)
+                a, u, _ = v_step_off(
+                    k[:, 0],
+                    c["agent"],
+                    obs,
+                    carry["reward"],
+                    carry["done"],
+                    carry["terminal"],
+                    p_agent,
+                )
             return {"agent": a, "acc": c["acc"] + u[:, 0]}
+
         return f
 
     def actor_critic(c, k):
@@ -466,8 +540,10 @@ def profile(batch: int, k_steps: int, repeats: int, trials: int, warm_steps: int
             grads = {"mu": -delta * e_mu, "sigma": -delta * e_sigma, "value": -delta * a.trace}
             upd, _ = ctl.optimizer.update(grads, a.opt_state, a.net.outputs)
             rates = {"mu": p_agent.beta_mu, "sigma": p_agent.beta_sigma, "value": p_agent.beta}
-            outs = {kk: a.net.outputs[kk] + rates[kk] * upd[kk]
-                    * net.unit_mask(a.net.active, upd[kk]) for kk in upd}
+            outs = {
+                kk: a.net.outputs[kk] + rates[kk] * upd[kk] * net.unit_mask(a.net.active, upd[kk])
+                for kk in upd
+            }
             return a.replace(net=a.net.replace(outputs=outs))
 
         return {"agent": jax.vmap(one)(a, 1e-3 * carry["reward"])}
@@ -478,24 +554,29 @@ def profile(batch: int, k_steps: int, repeats: int, trials: int, warm_steps: int
             vm = jax.vmap
             if which == "resource":
                 n = vm(net.accumulate_resource, in_axes=(0, 0, 0, None))(
-                    n, agent.prev_bmu, 1e-3 * jnp.abs(carry["reward"]), p_agent.dcs)
+                    n, agent.prev_bmu, 1e-3 * jnp.abs(carry["reward"]), p_agent.dcs
+                )
             elif which == "hebbian":
                 n = vm(net.hebbian, in_axes=(0, 0, None))(n, fwd0, p_agent.dcs)
             elif which == "kohonen":
                 n = vm(lambda n, x, fw: net.kohonen(n, x, fw, p_agent.dcs, st.kohonen))(
-                    n, obs, fwd0)
+                    n, obs, fwd0
+                )
             elif which == "insert_error_driven":
                 n, _ = vm(net.insert_error_driven, in_axes=(0, None))(n, p_agent.dcs)
             elif which == "insert_distance_driven":
                 n, _ = vm(net.insert_distance_driven, in_axes=(0, 0, 0, None))(
-                    n, obs, fwd0, p_agent.dcs)
+                    n, obs, fwd0, p_agent.dcs
+                )
             return {"net": n}
+
         return f
 
     def orient(mask):
         def f(c, k):
             new, _ = simlib.orient_where(k[:, 2], c, mask, p_sim, env.config)
             return new
+
         return f
 
     def metrics(c, k):
@@ -503,16 +584,30 @@ def profile(batch: int, k_steps: int, repeats: int, trials: int, warm_steps: int
         psi_new = jax.vmap(psi, in_axes=(0, None))(c["readings"], p_sim)
         units = jnp.sum(c["active"], axis=-1).astype(jnp.float32)
         steps = jnp.maximum(acc["steps"], 1.0)
-        rec = {"collided": acc["coll"], "steps": acc["steps"], "reinforcement": acc["reinf"],
-               "td_error": acc["td2"] / jnp.maximum(acc["tdn"], 1.0), "units": units,
-               "distance": acc["dist"], "speed": acc["speed"] / steps,
-               "sigma_v": acc["sv"] / steps, "sigma_w": acc["sw"] / steps}
+        rec = {
+            "collided": acc["coll"],
+            "steps": acc["steps"],
+            "reinforcement": acc["reinf"],
+            "td_error": acc["td2"] / jnp.maximum(acc["tdn"], 1.0),
+            "units": units,
+            "distance": acc["dist"],
+            "speed": acc["speed"] / steps,
+            "sigma_v": acc["sv"] / steps,
+            "sigma_w": acc["sw"] / steps,
+        }
         idx = jnp.where(mask_real, c["trial"], st.trials)
-        buf = {kk: jax.vmap(lambda b, i, v: b.at[i].set(v, mode="drop"))(buf[kk], idx, rec[kk])
-               for kk in TRIAL_VARS}
+        buf = {
+            kk: jax.vmap(lambda b, i, v: b.at[i].set(v, mode="drop"))(buf[kk], idx, rec[kk])
+            for kk in TRIAL_VARS
+        }
         acc = jax.tree.map(lambda a: jnp.where(mask_real, 0.0, a + psi_new), acc)
-        return {**c, "acc": acc, "buffer": buf, "trial": c["trial"] + mask_real,
-                "readings": c["readings"] + 1e-7 * psi_new[:, None]}  # not loop-invariant
+        return {
+            **c,
+            "acc": acc,
+            "buffer": buf,
+            "trial": c["trial"] + mask_real,
+            "readings": c["readings"] + 1e-7 * psi_new[:, None],
+        }  # not loop-invariant
 
     zb = jnp.zeros((batch,), jnp.float32)
     pieces = {}
@@ -526,21 +621,34 @@ def profile(batch: int, k_steps: int, repeats: int, trials: int, warm_steps: int
     pieces["controller_step_learning"] = timed(ctl_step(True), {"agent": agent, "acc": zb})
     pieces["controller_step_no_learning"] = timed(ctl_step(False), {"agent": agent, "acc": zb})
     pieces["learn_actor_critic_update"] = timed(actor_critic, {"agent": agent})
-    for w in ("resource", "hebbian", "kohonen", "insert_error_driven",
-              "insert_distance_driven"):
+    for w in ("resource", "hebbian", "kohonen", "insert_error_driven", "insert_distance_driven"):
         pieces[f"learn_{w}"] = timed(net_piece(w), {"net": agent.net})
     pieces["orient_where_trial_end_rate"] = timed(orient(mask_real), sim_s)
     pieces["orient_where_every_robot"] = timed(orient(jnp.ones((batch,), bool)), sim_s)
-    pieces["trial_metrics"] = timed(metrics, {"acc": carry["acc"], "buffer": carry["buffer"],
-                                              "trial": carry["trial"], "readings": obs,
-                                              "active": agent.net.active})
+    pieces["trial_metrics"] = timed(
+        metrics,
+        {
+            "acc": carry["acc"],
+            "buffer": carry["buffer"],
+            "trial": carry["trial"],
+            "readings": obs,
+            "active": agent.net.active,
+        },
+    )
     full = pieces["full_step"]["us_per_step"]
     for v in pieces.values():
         v["fraction_of_full_step"] = v["us_per_step"] / full
-    main_parts = ("keys", "sim_step_core", "controller_step_learning",
-                  "orient_where_trial_end_rate", "trial_metrics")
-    learning = (pieces["controller_step_learning"]["us_per_step"]
-                - pieces["controller_step_no_learning"]["us_per_step"])
+    main_parts = (
+        "keys",
+        "sim_step_core",
+        "controller_step_learning",
+        "orient_where_trial_end_rate",
+        "trial_metrics",
+    )
+    learning = (
+        pieces["controller_step_learning"]["us_per_step"]
+        - pieces["controller_step_no_learning"]["us_per_step"]
+    )
     return {
         "batch": batch,
         "iterations_per_scan": k_steps,
@@ -562,33 +670,62 @@ def profile(batch: int, k_steps: int, repeats: int, trials: int, warm_steps: int
 
 
 def parse_args(argv):
-    ap = argparse.ArgumentParser(prog="python -m experiments.bench_train",
-                                 description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", default=",".join(map(str, DEFAULT_SEEDS)),
-                    help="comma-separated seed counts (default 1,16,64,256,1024,4096)")
-    ap.add_argument("--steps", type=int, default=None,
-                    help="steps per timed chunk (default: 2000, at most ~256k agent-steps per "
-                    "chunk, at least 100)")
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.bench_train", description=__doc__.splitlines()[0]
+    )
+    ap.add_argument(
+        "--seeds",
+        default=",".join(map(str, DEFAULT_SEEDS)),
+        help="comma-separated seed counts (default 1,16,64,256,1024,4096)",
+    )
+    ap.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="steps per timed chunk (default: 2000, at most ~256k agent-steps per "
+        "chunk, at least 100)",
+    )
     ap.add_argument("--repeats", type=int, default=3, help="warm chunks timed per seed count")
     # [decision] a 200-trial buffer (7.2 KB per seed) keeps the O(trials) part small beside
     # the agent's ~47 KB; a seed that fills it stops learning, which costs the same per step
     # (the updates are masked, not skipped)
-    ap.add_argument("--trials", type=int, default=200,
-                    help="trial-buffer length (the program's run.trials; default 200)")
-    ap.add_argument("--numpy-steps", type=int, default=1000,
-                    help="steps of the NumPy reference (default 1000; 0 skips it)")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="config override passed to experiments.avoidance.resolve_config")
-    ap.add_argument("--end-to-end", action="store_true",
-                    help="also time python -m experiments.avoidance (subprocess)")
+    ap.add_argument(
+        "--trials",
+        type=int,
+        default=200,
+        help="trial-buffer length (the program's run.trials; default 200)",
+    )
+    ap.add_argument(
+        "--numpy-steps",
+        type=int,
+        default=1000,
+        help="steps of the NumPy reference (default 1000; 0 skips it)",
+    )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config override passed to experiments.avoidance.resolve_config",
+    )
+    ap.add_argument(
+        "--end-to-end",
+        action="store_true",
+        help="also time python -m experiments.avoidance (subprocess)",
+    )
     ap.add_argument("--e2e-seeds", type=int, default=256)
     ap.add_argument("--e2e-trials", type=int, default=1000)
     ap.add_argument("--profile", action="store_true", help="also profile the pieces of a step")
     ap.add_argument("--profile-batch", type=int, default=256)
-    ap.add_argument("--profile-steps", type=int, default=100,
-                    help="iterations per timed scan in the profile")
-    ap.add_argument("--profile-warmup", type=int, default=300,
-                    help="training steps before the profile (grown networks)")
+    ap.add_argument(
+        "--profile-steps", type=int, default=100, help="iterations per timed scan in the profile"
+    )
+    ap.add_argument(
+        "--profile-warmup",
+        type=int,
+        default=300,
+        help="training steps before the profile (grown networks)",
+    )
     ap.add_argument("--out", type=Path, help="also write the JSON here")
     ap.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     args = ap.parse_args(argv)
@@ -609,26 +746,37 @@ def main(argv=None) -> dict:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(argv)
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
-    out = {"machine": machine_info(argv), "setup": {
-        "world": "training", "sonar": "realistic (default config)", "trials_buffer": args.trials,
-        "config_overrides": args.set, "repeats": args.repeats,
-        "note": "Program.chunk(..., 'sim_train', n_steps, learn=True, record=True) as train()",
-    }}
+    out = {
+        "machine": machine_info(argv),
+        "setup": {
+            "world": "training",
+            "sonar": "realistic (default config)",
+            "trials_buffer": args.trials,
+            "config_overrides": args.set,
+            "repeats": args.repeats,
+            "note": "Program.chunk(..., 'sim_train', n_steps, learn=True, record=True) as train()",
+        },
+    }
     if args.numpy_steps:
         log(f"NumPy reference: {args.numpy_steps} steps of one seed")
         out["numpy_one_seed"] = bench_numpy(args.numpy_steps, args.trials, args.set)
     rows = []
     for n in args.seed_list:
-        row = bench_jax(n, args.steps or default_steps(n), args.repeats, args.trials, args.set,
-                        log)
+        row = bench_jax(n, args.steps or default_steps(n), args.repeats, args.trials, args.set, log)
         if args.numpy_steps:
-            row["ratio_to_numpy"] = row["agent_steps_per_s"] / out["numpy_one_seed"][
-                "steps_per_s"]
+            row["ratio_to_numpy"] = row["agent_steps_per_s"] / out["numpy_one_seed"]["steps_per_s"]
         rows.append(row)
     out["jax"] = rows
     if args.profile:
-        out["profile"] = profile(args.profile_batch, args.profile_steps, args.repeats,
-                                 args.trials, args.profile_warmup, args.set, log)
+        out["profile"] = profile(
+            args.profile_batch,
+            args.profile_steps,
+            args.repeats,
+            args.trials,
+            args.profile_warmup,
+            args.set,
+            log,
+        )
     if args.end_to_end:
         out["end_to_end"] = end_to_end(args.e2e_seeds, args.e2e_trials, args.set, log)
     out["peak_rss_bytes"] = peak_rss_bytes()

@@ -53,9 +53,23 @@ def test_small_benchmark_reports_consistent_numbers(tmp_path):
     from experiments.avoidance import TRIAL_VARS, build_params, get_program, seed_keys, static_of
 
     seeds, steps, trials = 2, 50, 20
-    out = B.main(["--seeds", str(seeds), "--steps", str(steps), "--repeats", "2", "--trials",
-                  str(trials), "--numpy-steps", "50", "--quiet", "--out",
-                  str(tmp_path / "b.json")])
+    out = B.main(
+        [
+            "--seeds",
+            str(seeds),
+            "--steps",
+            str(steps),
+            "--repeats",
+            "2",
+            "--trials",
+            str(trials),
+            "--numpy-steps",
+            "50",
+            "--quiet",
+            "--out",
+            str(tmp_path / "b.json"),
+        ]
+    )
     assert (tmp_path / "b.json").stat().st_size > 500
     (row,) = out["jax"]
     assert row["seeds"] == seeds and row["steps"] == steps and len(row["seconds"]) == 2
@@ -78,15 +92,21 @@ def test_small_benchmark_reports_consistent_numbers(tmp_path):
     cfg = B.make_config(seeds, steps, trials)
     prog = get_program(static_of(cfg))
     shapes = jax.eval_shape(prog.init, seed_keys(0, seeds), build_params(cfg))
-    nbytes = lambda t: sum(math.prod(x.shape) * x.dtype.itemsize  # noqa: E731
-                           for x in jax.tree.leaves(t))
+
+    def nbytes(t):
+        return sum(
+            math.prod(x.shape) * x.dtype.itemsize  # noqa: E731
+            for x in jax.tree.leaves(t)
+        )
+
     assert row["state_bytes_per_seed"] == nbytes(shapes) / seeds
     assert row["agent_bytes_per_seed"] == nbytes(shapes["agent"]) / seeds
     assert row["buffer_bytes_per_seed"] == len(TRIAL_VARS) * trials * 4
     n_max = row["n_max"]
     assert row["agent_bytes_per_seed"] > 4 * n_max * n_max  # the lateral matrix dominates
     assert row["state_bytes_per_seed"] == pytest.approx(
-        row["agent_bytes_per_seed"] + row["buffer_bytes_per_seed"] + row["other_bytes_per_seed"])
+        row["agent_bytes_per_seed"] + row["buffer_bytes_per_seed"] + row["other_bytes_per_seed"]
+    )
     # process-wide peak memory and machine facts
     assert out["peak_rss_bytes"] >= row["peak_rss_bytes"] > 50e6
     m = out["machine"]

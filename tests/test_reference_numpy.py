@@ -25,17 +25,35 @@ STEP = {m: jax.jit(c.step) for m, c in CTL.items()}
 
 
 def make_params(**over):
-    dcs = dict(d=1.0, alpha=0.9, theta=0.05, eps_b=0.1, eps_n=0.02, resource_decay=0.99,
-               err_threshold=1e6, act_threshold=0.1)
-    rl = dict(beta=0.1, beta_mu=0.05, beta_sigma=0.005, gamma=0.9, lambda_=0.8, sigma_min=0.05,
-              sigma_max=5.0, value_bound=1e4, insert_interval=7.0)
+    dcs = dict(
+        d=1.0,
+        alpha=0.9,
+        theta=0.05,
+        eps_b=0.1,
+        eps_n=0.02,
+        resource_decay=0.99,
+        err_threshold=1e6,
+        act_threshold=0.1,
+    )
+    rl = dict(
+        beta=0.1,
+        beta_mu=0.05,
+        beta_sigma=0.005,
+        gamma=0.9,
+        lambda_=0.8,
+        sigma_min=0.05,
+        sigma_max=5.0,
+        value_bound=1e4,
+        insert_interval=7.0,
+    )
     for k, v in over.items():
         (dcs if k in dcs else rl)[k] = v
     return ReinforceParams.create(dcs=net.DCSParams.create(**dcs), **rl)
 
 
-def make_agent(seed, k_active=5, *, prev_valid=True, step=3, diverged=False, big_resource=False,
-               garbage=False):
+def make_agent(
+    seed, k_active=5, *, prev_valid=True, step=3, diverged=False, big_resource=False, garbage=False
+):
     """A random agent with ``k_active`` units in random slots (all slots when ``k_active=N``)."""
     rng = np.random.default_rng(seed)
     slots = np.sort(rng.choice(N, size=k_active, replace=False))
@@ -57,8 +75,9 @@ def make_agent(seed, k_active=5, *, prev_valid=True, step=3, diverged=False, big
         for j in slots:
             if i != j and rng.random() < 0.6:
                 # strong links, or weak ones that fall below θ after one decay (0.9 × < 0.05)
-                lateral[i, j] = rng.uniform(0.1, 1.0) if rng.random() < 0.8 else rng.uniform(
-                    0.02, 0.04)
+                lateral[i, j] = (
+                    rng.uniform(0.1, 1.0) if rng.random() < 0.8 else rng.uniform(0.02, 0.04)
+                )
     resource = np.where(active, rng.uniform(0.0, 1.0, N), 0.0)
     if big_resource and k_active:
         resource[slots[0]] = 3.0
@@ -109,18 +128,32 @@ def obs_near(agent, slots, seed, far=False, off=None):
     return np.asarray(c + off + 0.05 * rng.normal(size=D), np.float32)
 
 
-def run_both(agent, obs, reward, done, terminal, params, learn=True, mode="modulated", key=7,
-             ref=None):
+def run_both(
+    agent, obs, reward, done, terminal, params, learn=True, mode="modulated", key=7, ref=None
+):
     key = jax.random.PRNGKey(key)
     new, u, info = STEP[mode](
-        key, agent, jnp.asarray(obs), jnp.float32(reward), jnp.asarray(done),
-        jnp.asarray(terminal), params, jnp.asarray(learn),
+        key,
+        agent,
+        jnp.asarray(obs),
+        jnp.float32(reward),
+        jnp.asarray(done),
+        jnp.asarray(terminal),
+        params,
+        jnp.asarray(learn),
     )
     noise = np.asarray(jax.random.normal(key, (A,)))  # what ReinforceDCS.step draws (eq. 10)
     ref_fn = ref or R.controller_step
     r_new, r_u, r_info = ref_fn(
-        R.agent_to_numpy(agent), obs, float(np.float32(reward)), done, terminal,
-        R.params_to_numpy(params), learn, noise, mode,
+        R.agent_to_numpy(agent),
+        obs,
+        float(np.float32(reward)),
+        done,
+        terminal,
+        R.params_to_numpy(params),
+        learn,
+        noise,
+        mode,
     )
     return (new, u, info), (r_new, r_u, r_info)
 
@@ -138,8 +171,9 @@ def mismatches(jax_out, ref_out, rtol=RTOL):
         a = np.asarray(a, np.float64)
         b = np.asarray(b, np.float64)
         scale = 1.0 + np.nanmax(np.abs(b)) if b.size and np.isfinite(b).any() else 1.0
-        if a.shape != b.shape or not np.allclose(a, b, rtol=rtol, atol=rtol * scale,
-                                                 equal_nan=True):
+        if a.shape != b.shape or not np.allclose(
+            a, b, rtol=rtol, atol=rtol * scale, equal_nan=True
+        ):
             bad.append(name)
     return bad
 
@@ -314,13 +348,28 @@ def test_batched_under_vmap():
     rewards = np.array([0.5, -1.0, 2.0, -100.0], np.float32)
     terms = np.array([False, False, False, True])
     step = jax.jit(jax.vmap(CTL["modulated"].step, in_axes=(0, 0, 0, 0, 0, 0, None, None)))
-    new, u, info = step(keys, batch, jnp.asarray(np.stack(obs)), jnp.asarray(rewards),
-                        jnp.asarray(terms), jnp.asarray(terms), p, jnp.asarray(True))
+    new, u, info = step(
+        keys,
+        batch,
+        jnp.asarray(np.stack(obs)),
+        jnp.asarray(rewards),
+        jnp.asarray(terms),
+        jnp.asarray(terms),
+        p,
+        jnp.asarray(True),
+    )
     for s in range(4):
         noise = np.asarray(jax.random.normal(keys[s], (A,)))
-        ref = R.controller_step(R.agent_to_numpy(agents[s]), obs[s], float(rewards[s]),
-                                bool(terms[s]), bool(terms[s]), R.params_to_numpy(p), True,
-                                noise)
+        ref = R.controller_step(
+            R.agent_to_numpy(agents[s]),
+            obs[s],
+            float(rewards[s]),
+            bool(terms[s]),
+            bool(terms[s]),
+            R.params_to_numpy(p),
+            True,
+            noise,
+        )
         one = jax.tree.map(lambda x: x[s], (new, u, info))  # noqa: B023
         check(one, ref)
 
@@ -379,8 +428,11 @@ def test_a_wrong_reference_is_caught(monkeypatch, seed, patch, field):
     obs = obs_near(ag, slots, seed)
     good_j, good_r = run_both(ag, obs, 0.7, False, False, p)
     assert not mismatches(good_j, good_r)
-    wrong = {"_judged": _wrong_time_index, "_eligibilities": _wrong_sign,
-             "_critic_trace": _trace_of_now}[patch]
+    wrong = {
+        "_judged": _wrong_time_index,
+        "_eligibilities": _wrong_sign,
+        "_critic_trace": _trace_of_now,
+    }[patch]
     monkeypatch.setattr(R, patch, wrong)
     j, r = run_both(ag, obs, 0.7, False, False, p)
     assert field in mismatches(j, r)

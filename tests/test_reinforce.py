@@ -238,3 +238,45 @@ def test_divergence_freezes_one_agent_and_spares_the_others():
 def test_params_validation(kw, pattern):
     with pytest.raises(ConfigError, match=pattern):
         ReinforceParams.create(**kw)
+
+
+def test_grow_where_equals_growing_every_agent():
+    """The batched growth pass: step(grow=False) + grow is step(); grow_where computes grow
+    only where it can change anything and gives the same states (bit-identical when its passes
+    have the batch's size; within float32 rounding with smaller passes)."""
+    n_agents, k_units = 12, 3
+    ctl = ReinforceDCS(n_max=6, obs_dim=2, action_dim=2)
+    rng = np.random.default_rng(5)
+    agents = []
+    for i in range(n_agents):
+        _, a = _agent(n_max=6, seed=i, k=k_units if i % 4 else 6)  # every 4th one is full
+        agents.append(a.replace(prev_valid=jnp.asarray(i % 3 != 0), step=jnp.asarray(i * 50)))
+    agents = jax.tree.map(lambda *x: jnp.stack(x), *agents)
+    # far stimuli for half of them (distance-driven), error insertion due every 100 steps
+    obs = jnp.asarray(rng.random((n_agents, 2)) + 3.0 * (np.arange(n_agents) % 2)[:, None])
+    p = ReinforceParams.create(
+        dcs=net.DCSParams.create(d=0.8, act_threshold=0.05, err_threshold=1e-9),
+        insert_interval=100.0,
+    )
+    keys = jax.random.split(jax.random.PRNGKey(0), n_agents)
+    r = jnp.asarray(rng.normal(size=n_agents), jnp.float32)
+    f = jnp.zeros(n_agents, bool)
+    args = (keys, agents, obs, r, f, f)
+    full, _, info = jax.vmap(ctl.step, in_axes=(0, 0, 0, 0, 0, 0, None))(*args, p)
+    split = jax.vmap(lambda *a: ctl.step(*a, p, grow=False))(*args)
+    part, req = split[0], split[3]
+    mask = jax.vmap(ctl.may_grow, in_axes=(0, 0, None))(part, req, p)
+    inserted = np.asarray(info.inserted)
+    assert inserted.any() and not inserted.all()  # both kinds of agent are in the batch
+    assert np.all(np.asarray(mask) >= inserted)  # may_grow covers every real insertion
+    grown = jax.vmap(ctl.grow, in_axes=(0, 0, None))(part, req, p)[0]
+    same = ctl.grow_where(part, req, p, pass_size=n_agents)
+    small = ctl.grow_where(part, req, p, pass_size=2)
+    for a, b, c, d in zip(*(jax.tree.leaves(t) for t in (full, grown, same, small))):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        np.testing.assert_array_equal(np.asarray(b), np.asarray(c))
+        np.testing.assert_allclose(np.asarray(b), np.asarray(d), rtol=1e-6, atol=1e-6)
+    # where may_grow is false nothing changed
+    for a, b in zip(jax.tree.leaves(part.net), jax.tree.leaves(same.net)):
+        off = ~np.asarray(mask)
+        np.testing.assert_array_equal(np.asarray(a)[off], np.asarray(b)[off])

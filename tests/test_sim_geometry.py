@@ -125,8 +125,12 @@ def fan_min(p, ang, half, segs, n_rays=2001):
 def test_wedge_minimum_matches_dense_ray_fan_on_random_worlds():
     rng = np.random.default_rng(0)
     wedge = jax.jit(jax.vmap(g.wedge_segment_distance, in_axes=(0, 0, None, None, None)))
-    wedge_fast = jax.jit(jax.vmap(lambda *x: g.wedge_segment_distance(*x, include_ray=False),
-                                  in_axes=(0, 0, None, None, None)))
+    wedge_fast = jax.jit(
+        jax.vmap(
+            lambda *x: g.wedge_segment_distance(*x, include_ray=False),
+            in_axes=(0, 0, None, None, None),
+        )
+    )
     errs = []
     for seed in range(6):
         w = random_world(seed, n_obstacles=6)
@@ -143,10 +147,15 @@ def test_wedge_minimum_matches_dense_ray_fan_on_random_worlds():
                 jnp.asarray(segs[:, 1], jnp.float32),
             )
         ).min(axis=1)
-        fast = np.asarray(wedge_fast(jnp.asarray(pts, jnp.float32),
-                                     jnp.asarray(angs, jnp.float32), half,
-                                     jnp.asarray(segs[:, 0], jnp.float32),
-                                     jnp.asarray(segs[:, 1], jnp.float32))).min(axis=1)
+        fast = np.asarray(
+            wedge_fast(
+                jnp.asarray(pts, jnp.float32),
+                jnp.asarray(angs, jnp.float32),
+                half,
+                jnp.asarray(segs[:, 0], jnp.float32),
+                jnp.asarray(segs[:, 1], jnp.float32),
+            )
+        ).min(axis=1)
         np.testing.assert_allclose(fast, ours, rtol=1e-5)  # without the extra ray cast
         for i in range(len(pts)):
             ref = fan_min(pts[i], angs[i], half, segs)

@@ -17,8 +17,9 @@ _sonar = jax.jit(jax.vmap(sim.sonar_distances, in_axes=(0, None)))
 def random_free_poses(params, n, seed, min_clear=0.0):
     """Random collision-free poses (rejection sampling in the room)."""
     rng = np.random.default_rng(seed)
-    cand = jnp.asarray(np.c_[rng.uniform(0.2, 9.8, (6 * n, 2)), rng.uniform(-np.pi, np.pi, 6 * n)],
-                       jnp.float32)
+    cand = jnp.asarray(
+        np.c_[rng.uniform(0.2, 9.8, (6 * n, 2)), rng.uniform(-np.pi, np.pi, 6 * n)], jnp.float32
+    )
     c = np.asarray(_clear(cand, params))
     return cand[c > min_clear][:n]
 
@@ -49,8 +50,7 @@ def check_paths(params, starts, news):
 
 def test_orientation_after_collisions_on_many_random_starts():
     cfg = sim.SimConfig()
-    for world, seed in ((sim.training_world(), 0), (sim.test_world(), 1),
-                        (sim.random_world(7), 2)):
+    for world, seed in ((sim.training_world(), 0), (sim.test_world(), 1), (sim.random_world(7), 2)):
         p = sim.make_params(world)
         poses = random_free_poses(p, 150, seed)
         keys = jax.random.split(jax.random.key(seed), len(poses))
@@ -80,8 +80,9 @@ def test_robot_flush_against_a_wall_is_not_trapped():
     p = sim.make_params(sim.training_world())
     start = jnp.array([[0.38, 9.43, math.pi]], jnp.float32)
     assert float(_clear(start, p)[0]) < 0.01  # touching the wall
-    new, ok, backup, turn = _orient(jax.random.split(jax.random.key(0), 1), start,
-                                    jnp.array(True), p, cfg)
+    new, ok, backup, turn = _orient(
+        jax.random.split(jax.random.key(0), 1), start, jnp.array(True), p, cfg
+    )
     assert bool(ok[0]) and float(backup[0]) > 0.0
     end_clear, d = check_paths(p, start, new)
     assert end_clear[0] > 0.0

@@ -31,8 +31,11 @@ def _gaps(parts):
     for i in range(len(parts)):
         for j in range(i + 1, len(parts)):
             a, b = parts[i], parts[j]
-            out.append(np_segment_segment_distance(a[:, None, 0], a[:, None, 1],
-                                                   b[None, :, 0], b[None, :, 1]).min())
+            out.append(
+                np_segment_segment_distance(
+                    a[:, None, 0], a[:, None, 1], b[None, :, 0], b[None, :, 1]
+                ).min()
+            )
     return np.array(out)
 
 
@@ -55,8 +58,12 @@ def test_random_world_is_seeded_and_wide():
     assert not np.array_equal(np.asarray(w1.walls), np.asarray(w3.walls))
     segs = segments_of(w1)
     room, obst = segs[:4], segs[4:]
-    assert np_segment_segment_distance(room[:, None, 0], room[:, None, 1],
-                                       obst[None, :, 0], obst[None, :, 1]).min() >= MIN_GAP - 1e-9
+    assert (
+        np_segment_segment_distance(
+            room[:, None, 0], room[:, None, 1], obst[None, :, 0], obst[None, :, 1]
+        ).min()
+        >= MIN_GAP - 1e-9
+    )
 
 
 def test_json_roundtrip(tmp_path):
@@ -79,8 +86,7 @@ def test_json_roundtrip(tmp_path):
         (spec(walls=[[i * 0.01, 0.5, i * 0.01 + 0.005, 0.5] for i in range(70)]), "too many"),
         (spec(start=[0.5, 3.0, 0.0]), "not collision-free"),
         (spec(start=[3.0, float("nan"), 0.0]), "start"),
-        (spec(polygons=[[[0, 0], [6, 0], [6, 6]]], walls=[]) | {"start": [4.5, 1.5, 0]},
-         None),
+        (spec(polygons=[[[0, 0], [6, 0], [6, 6]]], walls=[]) | {"start": [4.5, 1.5, 0]}, None),
         (spec(polygons=[], walls=[[0, 0, 6, 0], [6, 0, 6, 6], [6, 6, 0, 6]]), "not closed"),
         (spec(walls=[[1, 1, 1, 1]]), "zero length"),
         (spec(polygons=[ROOM, [[1, 1], [2, 2]]]), "polygon 1"),
