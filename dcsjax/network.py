@@ -554,13 +554,19 @@ def insert_prototype(
     return insert_unit(state, x, theta_r, links, resource, do)
 
 
+def no_unit_responds(fwd: Forward, params: DCSParams) -> Array:
+    """The distance-driven insertion criterion (§2.2): ``rbf_bmu(x) < act_threshold``, or an
+    empty network."""
+    return (fwd.rbf_bmu < params.act_threshold) | ~fwd.any_active
+
+
 def insert_distance_driven(
     state: DCSState, x: Array, fwd: Forward, params: DCSParams, do: Array | bool = True
 ) -> tuple[DCSState, Insertion]:
     """Distance-driven insertion (§2.2): when ``rbf_bmu(x) < act_threshold`` (or the network is
     empty), insert a unit at ``x`` whose outputs keep the network's output at ``x`` unchanged
     (solved as in :func:`insert_prototype`, so behaviour stays continuous) **[decision]**."""
-    cond = jnp.logical_and(do, (fwd.rbf_bmu < params.act_threshold) | ~fwd.any_active)
+    cond = jnp.logical_and(do, no_unit_responds(fwd, params))
     y = readout(state, fwd.act)
     return insert_prototype(state, x, y, params, do=cond)
 

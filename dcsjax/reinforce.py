@@ -128,9 +128,7 @@ class GrowRequest(NamedTuple):
     ``grow=False`` and :meth:`ReinforceDCS.grow_where`)."""
 
     obs: jax.Array  # s_t, the distance-driven candidate
-    act: jax.Array  # activations at s_t before this step's updates
-    rbf_bmu: jax.Array
-    any_active: jax.Array
+    fwd: net.Forward  # the forward pass at s_t, before this step's updates
     accept: jax.Array  # the step's updates were accepted (learning, not diverged)
     try_err: jax.Array  # an error-driven insertion is due this step
 
@@ -307,7 +305,7 @@ class ReinforceDCS:
         n1 = net.kohonen(n1, obs, fwd, p.dcs, self.kohonen, do=accept)
         # ---- growth (below, or for only the agents that may insert: grow_where) ----
         try_err = accept & net.insertion_due(state.step, p.insert_interval)
-        req = GrowRequest(obs, fwd.act, fwd.rbf_bmu, fwd.any_active, accept, try_err)
+        req = GrowRequest(obs, fwd, accept, try_err)
         new_net = n1
         new_opt = opt_state
 
@@ -351,19 +349,9 @@ class ReinforceDCS:
         distance-driven insertion at ``s_t`` when no unit responds (output kept continuous);
         then the σ floor. Returns the new state and whether a unit was inserted."""
         p = params
-        fwd = net.Forward(
-            bmu=None,
-            second=None,
-            has_second=None,
-            any_active=req.any_active,
-            sqdist=None,
-            nh=None,
-            act=req.act,
-            rbf_bmu=req.rbf_bmu,
-        )
         n1, ins_e = net.insert_error_driven(state.net, p.dcs, do=req.try_err)
         n1, ins_d = net.insert_distance_driven(
-            n1, req.obs, fwd, p.dcs, do=req.accept & ~ins_e.inserted
+            n1, req.obs, req.fwd, p.dcs, do=req.accept & ~ins_e.inserted
         )
         return state.replace(net=_floor_sigma(n1, p.sigma_min)), ins_e.inserted | ins_d.inserted
 
@@ -371,8 +359,7 @@ class ReinforceDCS:
         """Whether :meth:`grow` can change ``state`` (False: it is a no-op): a free slot and an
         error-driven insertion due or no unit responding to ``s_t``."""
         _, room = net.free_slot(state.net)
-        far = (req.rbf_bmu < params.dcs.act_threshold) | ~req.any_active
-        return room & (req.try_err | (req.accept & far))
+        return room & (req.try_err | (req.accept & net.no_unit_responds(req.fwd, params.dcs)))
 
     def grow_where(self, states, reqs, params, params_axis=None, pass_size: int | None = None):
         """:meth:`grow` for a batch, computed only for the agents where :meth:`may_grow` holds

@@ -104,6 +104,18 @@ def save_arrays(path: Path, arrays: dict[str, np.ndarray], meta: dict) -> None:
     os.replace(staged, npz)
 
 
+def read_json_object(path: Path, what: str) -> dict:
+    """The JSON object in ``path``; truncated, non-UTF-8 or non-object content is a
+    :class:`ResultsError` naming the file (``what`` it should have been)."""
+    try:
+        data = json.loads(Path(path).read_bytes().decode("utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ResultsError(f"{path} is not valid JSON (truncated?): {e}") from None
+    if not isinstance(data, dict):
+        raise ResultsError(f"{path} is not {what} (expected a JSON object)")
+    return data
+
+
 def load_arrays(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     """Load and verify a pair written by :func:`save_arrays` (files without ``meta_sha256``,
     written before it existed, are verified by the npz checksum alone)."""
@@ -112,12 +124,7 @@ def load_arrays(path: Path) -> tuple[dict[str, np.ndarray], dict]:
     staged = path.with_suffix(".next.npz")
     if not js.exists():
         raise ResultsError(f"{js} is missing")
-    try:
-        meta = json.loads(js.read_bytes().decode("utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ResultsError(f"{js} is not valid JSON (truncated?): {e}") from None
-    if not isinstance(meta, dict):
-        raise ResultsError(f"{js} is not a results description (expected a JSON object)")
+    meta = read_json_object(js, "a results description")
     want = meta.pop("meta_sha256", None)
     if want is not None and want != _meta_digest(meta):
         raise ResultsError(f"{js} fails its integrity check (its content was edited or damaged)")
@@ -215,13 +222,7 @@ def _read_config(path: Path) -> dict:
     cfg_file = path / "config.json"
     if not cfg_file.exists():
         return {}
-    try:
-        cfg = json.loads(cfg_file.read_bytes().decode("utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ResultsError(f"{cfg_file} is not valid JSON: {e}") from None
-    if not isinstance(cfg, dict):
-        raise ResultsError(f"{cfg_file} is not a configuration (expected a JSON object)")
-    return cfg
+    return read_json_object(cfg_file, "a configuration")
 
 
 def load(path):

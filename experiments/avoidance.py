@@ -179,14 +179,12 @@ def resolve_config(config_file: str | None = None, sets: list[str] = (), **cli) 
         p = Path(config_file)
         if not p.exists():
             raise ConfigError(f"--config {p}: no such file")
+        from dcsjax.results import read_json_object
+
         try:
-            data = json.loads(p.read_bytes().decode("utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise ConfigError(f"--config {p} is not valid JSON: {e}") from None
+            data = read_json_object(p, "a config file ({section: {key: value}} or {key: value})")
         except OSError as e:  # a directory, unreadable
             raise ConfigError(f"--config {p}: cannot read: {e.strerror or e}") from None
-        if not isinstance(data, dict):
-            raise ConfigError(f"--config {p}: expected a JSON object of sections or keys")
         for k, v in data.items():
             if isinstance(v, dict) and k in DEFAULTS:
                 for kk, vv in v.items():
@@ -370,6 +368,24 @@ def fresh_carry(env, key, agent, p_sim, n_trials: int = 0) -> dict:
     }
 
 
+def trial_record(acc: dict, units):
+    """The per-trial variables (:data:`TRIAL_VARS`) from a trial's accumulators."""
+    import jax.numpy as jnp
+
+    steps = jnp.maximum(acc["steps"], 1.0)
+    return {
+        "collided": acc["coll"],
+        "steps": acc["steps"],
+        "reinforcement": acc["reinf"],
+        "td_error": acc["td2"] / jnp.maximum(acc["tdn"], 1.0),
+        "units": jnp.asarray(units).astype(jnp.float32),
+        "distance": acc["dist"],
+        "speed": acc["speed"] / steps,
+        "sigma_v": acc["sv"] / steps,
+        "sigma_w": acc["sw"] / steps,
+    }
+
+
 @functools.lru_cache(maxsize=8)
 def get_program(st: Static) -> Program:
     """One :class:`Program` (and so one compilation) per static configuration."""
@@ -501,18 +517,7 @@ class Program:
             done = c["done"]
             buf = c["buffer"]
             if record:
-                steps = jnp.maximum(acc["steps"], 1.0)
-                rec = {
-                    "collided": acc["coll"],
-                    "steps": acc["steps"],
-                    "reinforcement": acc["reinf"],
-                    "td_error": acc["td2"] / jnp.maximum(acc["tdn"], 1.0),
-                    "units": agent.net.n_units.astype(jnp.float32),
-                    "distance": acc["dist"],
-                    "speed": acc["speed"] / steps,
-                    "sigma_v": acc["sv"] / steps,
-                    "sigma_w": acc["sw"] / steps,
-                }
+                rec = trial_record(acc, agent.net.n_units)
                 write = done & active
                 idx = jnp.where(write, c["trial"], target)  # out of range -> dropped
                 buf = {
@@ -746,7 +751,6 @@ def train(
         chunk0 = 0
         wall_before = 0.0
     t_start = time.perf_counter()
-    steps_done = 0
     interrupted = {"flag": False}
 
     def on_sigint(signum, frame):
@@ -780,7 +784,6 @@ def train(
                 ev.update({k: np.asarray(v)[:n_real].tolist() for k, v in e.items()})
             evals.append(ev)
             dt = time.perf_counter() - t0
-            steps_done += st.chunk_steps
             div = np.asarray(carry["agent"].diverged)[:n_real]
             meets = np.asarray(ev.get("meets", np.zeros(n_real, bool)))
             learned_ever = np.zeros(n_real, bool)
@@ -1279,12 +1282,9 @@ def prepare_out(out: Path | None, resume: bool, overwrite: bool, expect: dict) -
     if resume:
         if not (out / "config.json").exists() or not any(out.glob("checkpoint*.json")):
             raise ConfigError(f"--resume: {out} has no checkpoint to resume from")
-        try:
-            saved = json.loads((out / "config.json").read_bytes().decode("utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise ConfigError(f"--resume: {out}/config.json is not valid JSON: {e}") from None
-        if not isinstance(saved, dict):
-            raise ConfigError(f"--resume: {out}/config.json is not a run's configuration")
+        from dcsjax.results import read_json_object
+
+        saved = read_json_object(out / "config.json", "a run's configuration")
         diff = [
             d.removeprefix("config.")
             for name, want in expect.items()

@@ -403,6 +403,7 @@ def profile(
         psi,
         seed_keys,
         static_of,
+        trial_record,
     )
 
     cfg = make_config(batch, warm_steps, trials, sets)
@@ -444,10 +445,18 @@ def profile(
     hi = jnp.stack([p_sim.v_max, p_sim.omega_max])
     u_exec = jnp.clip(agent.prev_u, lo, hi)
     learn_arr = jnp.ones((batch,), bool)
-    v_step = jax.vmap(ctl.step, in_axes=(0, 0, 0, 0, 0, 0, None, 0))
-    v_step_off = jax.vmap(
-        functools.partial(ctl.step, learn=False), in_axes=(0, 0, 0, 0, 0, 0, None)
-    )
+
+    def program_step(k, agent, learn):
+        """The controller step as the program runs it (growth in the compacted pass);
+        ``learn``: a per-seed array, or a constant ``False``."""
+        v_step = jax.vmap(
+            functools.partial(ctl.step, grow=False),
+            in_axes=(0, 0, 0, 0, 0, 0, None, None if learn is False else 0),
+        )
+        a, u, _, req = v_step(
+            k, agent, obs, carry["reward"], carry["done"], carry["terminal"], p_agent, learn
+        )
+        return ctl.grow_where(a, req, p_agent), u
 
     def timed(fn, init, xs=all_keys):
         run = jax.jit(lambda c, x: jax.lax.scan(lambda c, k: (fn(c, k), None), c, x)[0])
@@ -507,27 +516,9 @@ def profile(
 
     def ctl_step(learn):
         def f(c, k):
-            if learn:  # a traced per-seed flag, as in the program
-                a, u, _ = v_step(
-                    k[:, 0],
-                    c["agent"],
-                    obs,
-                    carry["reward"],
-                    carry["done"],
-                    carry["terminal"],
-                    p_agent,
-                    learn_arr,
-                )
-            else:  # statically off: XLA drops the updates
-                a, u, _ = v_step_off(
-                    k[:, 0],
-                    c["agent"],
-                    obs,
-                    carry["reward"],
-                    carry["done"],
-                    carry["terminal"],
-                    p_agent,
-                )
+            # learn: a traced per-seed flag, as in the program; else statically off, so XLA
+            # drops the updates
+            a, u = program_step(k[:, 0], c["agent"], learn_arr if learn else False)
             return {"agent": a, "acc": c["acc"] + u[:, 0]}
 
         return f
@@ -582,19 +573,7 @@ def profile(
     def metrics(c, k):
         acc, buf = c["acc"], c["buffer"]
         psi_new = jax.vmap(psi, in_axes=(0, None))(c["readings"], p_sim)
-        units = jnp.sum(c["active"], axis=-1).astype(jnp.float32)
-        steps = jnp.maximum(acc["steps"], 1.0)
-        rec = {
-            "collided": acc["coll"],
-            "steps": acc["steps"],
-            "reinforcement": acc["reinf"],
-            "td_error": acc["td2"] / jnp.maximum(acc["tdn"], 1.0),
-            "units": units,
-            "distance": acc["dist"],
-            "speed": acc["speed"] / steps,
-            "sigma_v": acc["sv"] / steps,
-            "sigma_w": acc["sw"] / steps,
-        }
+        rec = trial_record(acc, jnp.sum(c["active"], axis=-1))
         idx = jnp.where(mask_real, c["trial"], st.trials)
         buf = {
             kk: jax.vmap(lambda b, i, v: b.at[i].set(v, mode="drop"))(buf[kk], idx, rec[kk])

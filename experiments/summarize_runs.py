@@ -68,6 +68,12 @@ def stats_of(path: Path) -> dict:
     }
 
 
+def markdown_table(head: list[str], rows: list[list[str]]) -> str:
+    """A Markdown table: a header row, the separator, one line per row of cells."""
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    return "\n".join(lines + ["| " + " | ".join(cells) + " |" for cells in rows])
+
+
 def _pct(v):
     p, (lo, hi) = v
     return f"{100 * p:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
@@ -89,33 +95,29 @@ def table(rows: list[dict]) -> str:
         "training speed first → last 10 %",
         "wall time",
     ]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    body = []
     for r in rows:
         s0, s1 = r["train_speed_first_last"]
         q = r["ttc_quartiles"]
         qs = "—" if q is None else "/".join(f"{x:.0f}" for x in q)
-        lines.append(
-            "| "
-            + " | ".join(
-                [
-                    r["name"],
-                    r["sonar"],
-                    f"{r['seeds']} × {r['trials']}",
-                    _pct(r["learned"]),
-                    _pct(r["ever"]),
-                    qs,
-                    _pct(r["diverged"]),
-                    f"{r['units'][0]:.0f}/{r['units'][1]}",
-                    str(r["trapped"]),
-                    f"{r['speed']:.2f} m/s, {r['coll100']:.1f}",
-                    f"{r['coll_last']:.3f}",
-                    f"{s0:.2f} → {s1:.2f} m/s",
-                    f"{r['wall'] / 60:.1f} min",
-                ]
-            )
-            + " |"
+        body.append(
+            [
+                r["name"],
+                r["sonar"],
+                f"{r['seeds']} × {r['trials']}",
+                _pct(r["learned"]),
+                _pct(r["ever"]),
+                qs,
+                _pct(r["diverged"]),
+                f"{r['units'][0]:.0f}/{r['units'][1]}",
+                str(r["trapped"]),
+                f"{r['speed']:.2f} m/s, {r['coll100']:.1f}",
+                f"{r['coll_last']:.3f}",
+                f"{s0:.2f} → {s1:.2f} m/s",
+                f"{r['wall'] / 60:.1f} min",
+            ]
         )
-    return "\n".join(lines)
+    return markdown_table(head, body)
 
 
 def compare(a: dict, b: dict) -> str:

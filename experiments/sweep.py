@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from experiments import avoidance as A
+from experiments.summarize_runs import markdown_table
 
 # [decision] keys that change shapes or the compiled program: not a grid axis
 STATIC_KEYS = {("controller", "n_max"), ("controller", "kohonen")} | {
@@ -149,8 +150,10 @@ def stack_params(cfgs: list[dict], n_seeds: int):
     import jax
     import jax.numpy as jnp
 
-    per_point = [A.build_params(c) for c in cfgs]
-    return jax.tree.map(lambda *xs: jnp.repeat(jnp.stack(xs), n_seeds, axis=0), *per_point)
+    from dcsjax.batching import stack
+
+    points = stack([A.build_params(c) for c in cfgs])
+    return jax.tree.map(lambda x: jnp.repeat(x, n_seeds, axis=0), points)
 
 
 def bytes_per_run(st: A.Static, params_one) -> int:
@@ -361,7 +364,7 @@ def table(rows: list[dict], axes: list[Axis]) -> str:
         "diverged",
         "final coll.",
     ]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    body = []
     for r in rows:
         lo, hi = r["fraction_learned_wilson95"]
         ttc = r["median_trials_to_criterion"]
@@ -373,8 +376,8 @@ def table(rows: list[dict], axes: list[Axis]) -> str:
             f"{r['fraction_diverged']:.2f}",
             f"{r['final_collision_rate_median']:.2f}",
         ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+        body.append(cells)
+    return markdown_table(head, body)
 
 
 def write_plots(out: Path, ds, axes: list[Axis], log=print) -> None:

@@ -29,7 +29,6 @@ Model, per control period ``dt``:
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Callable
 
@@ -494,35 +493,19 @@ def orient_where(keys, states, mask, params, config: SimConfig, params_axis=None
     states and the per-robot orientation info (``orient_ok`` etc.; defaults where unmasked).
     ``params_axis`` as in :meth:`LabmateEnv.batch_step`.
     """
+    from dcsjax.batching import apply_where
+
     n = keys.shape[0]
     cap = min(config.orient_pass_size or max(4, n // 32), n)
-    orient_c = functools.partial(orient, config=config)
-    if params_axis is None:
-        bparams, p_ax = params, None
-    else:
-        bparams = jax.vmap(lambda p: p, in_axes=(params_axis,), axis_size=n)(params)
-        p_ax = 0
     z = jnp.zeros(n, jnp.float32)
     oinfo0 = {"orient_ok": jnp.ones(n, bool), "orient_backup": z, "orient_turn": z}
 
-    def body(carry):
-        st, oi, rem = carry
-        (idx,) = jnp.nonzero(rem, size=cap, fill_value=n)
-        gi = jnp.minimum(idx, n - 1)
-        take = lambda x: x[gi]  # noqa: E731
-        sub_p = bparams if p_ax is None else jax.tree.map(take, bparams)
-        new, o = jax.vmap(orient_c, in_axes=(0, 0, p_ax))(
-            keys[gi], jax.tree.map(take, states), sub_p
-        )
-        put = lambda full_, part: full_.at[idx].set(part, mode="drop")  # noqa: E731
-        return (
-            jax.tree.map(put, st, new),
-            jax.tree.map(put, oi, o),
-            rem.at[idx].set(False, mode="drop"),
-        )
+    def one(carry, key, p):
+        return orient(key, carry[0], p, config=config)
 
-    new, oinfo, _ = jax.lax.while_loop(lambda c: jnp.any(c[2]), body, (states, oinfo0, mask))
-    return new, oinfo
+    return apply_where(
+        one, mask, (states, oinfo0), (keys, params), arg_axes=(0, params_axis), cap=cap
+    )
 
 
 # --------------------------------------------------------------------------- env
