@@ -329,9 +329,20 @@ class Forward(NamedTuple):
 
 
 def sq_distances(state: DCSState, x: Array) -> Array:
-    """``||x - e_i||^2`` for every slot (inactive slots included; mask them yourself)."""
+    """``||x - e_i||^2`` for every slot (inactive slots included; mask them yourself).
+
+    For an input dimension up to 16 the sum over it is written out term by term: XLA on CPU
+    then computes it in one pass over the centers, where ``jnp.sum`` over the short minor
+    axis broadcast ``x`` to the centers' shape first (measured: about an eighth of the
+    training step at 1024 seeds). The terms are added in index order."""
     diff = state.centers - x
-    return jnp.sum(diff * diff, axis=-1)
+    dim = diff.shape[-1]
+    if dim > 16:
+        return jnp.sum(diff * diff, axis=-1)
+    out = diff[..., 0] * diff[..., 0]
+    for k in range(1, dim):
+        out = out + diff[..., k] * diff[..., k]
+    return out
 
 
 def best_two(state: DCSState, sqdist: Array) -> tuple[Array, Array, Array, Array]:
@@ -340,12 +351,22 @@ def best_two(state: DCSState, sqdist: Array) -> tuple[Array, Array, Array, Array
     if masked.shape[-1] == 1:
         bmu = jnp.zeros((), jnp.int32)
         return bmu, bmu, jnp.zeros((), bool), state.active[0]
-    # two argmins, not lax.top_k: same result (first index on ties), and top_k is the
-    # slowest op of a controller step under vmap on CPU (measured: ~30 % of the step)
-    bmu = jnp.argmin(masked).astype(jnp.int32)
-    rest = masked.at[bmu].set(jnp.inf)
-    second = jnp.argmin(rest).astype(jnp.int32)
+    # two first-index minima, not lax.top_k (the slowest op of a controller step under vmap
+    # on CPU, measured ~30 % of the step) and not jnp.argmin (a variadic value-index
+    # reduction, ~7 % of the training step at 1024 seeds): the same indices from plain ones
+    idx = jnp.arange(masked.shape[-1], dtype=jnp.int32)
+    bmu = _first_argmin(masked, idx)
+    rest = jnp.where(idx == bmu, jnp.inf, masked)
+    second = _first_argmin(rest, idx)
     return bmu, second, jnp.isfinite(rest[second]), jnp.isfinite(masked[bmu])
+
+
+def _first_argmin(v: Array, idx: Array) -> Array:
+    """``jnp.argmin(v)`` (the first index of the minimum; the first NaN if there is one) from
+    two plain reductions."""
+    m = jnp.min(v)
+    hit = (v == m) | jnp.isnan(v)
+    return jnp.min(jnp.where(hit, idx, v.shape[-1] - 1))
 
 
 def neighbourhood(state: DCSState, unit: Array) -> Array:

@@ -337,3 +337,48 @@ def test_no_recompilation_when_hyperparameters_change():
         jax.block_until_ready(fit(learner.init(), xs, ys, p))
     assert len(traces) == 1
     assert fit._cache_size() == 1
+
+
+def np_best_two(sq, active):
+    """First index of the smallest and of the second-smallest active distance (loops)."""
+    units = [i for i in range(len(sq)) if active[i]]
+    if not units:
+        return 0, 0
+    b = min(units, key=lambda i: (sq[i], i))
+    rest = [i for i in units if i != b]
+    s = min(rest, key=lambda i: (sq[i], i)) if rest else 0
+    return b, s
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_best_two_first_index_on_ties_and_masks(seed):
+    """bmu / second (eq. 3) from the plain-reduction argmin: ties go to the first index,
+    inactive slots never win, and one or no active unit gives the documented defaults."""
+    rng = np.random.default_rng(seed)
+    n = 16
+    for trial in range(40):
+        sq = rng.integers(0, 4, n).astype(np.float32)  # many ties
+        active = rng.random(n) < [0.0, 0.07, 0.5, 0.9][trial % 4]
+        state = net.init(net.DCSConfig(n_max=n, dim=2)).replace(active=jnp.asarray(active))
+        bmu, sec, has2, any1 = jax.jit(net.best_two)(state, jnp.asarray(sq))
+        want_b, want_s = np_best_two(sq, active)
+        assert (int(bmu), int(sec)) == (want_b, want_s), (sq, active)
+        assert bool(any1) == (active.sum() >= 1) and bool(has2) == (active.sum() >= 2)
+        # and exactly what jnp.argmin gives
+        masked = np.where(active, sq, np.inf)
+        assert int(bmu) == int(np.argmin(masked))
+
+
+def test_sq_distances_match_float64_for_small_and_large_dims():
+    """The written-out sum over a small input dimension and ``jnp.sum`` over a large one both
+    give the squared distances to float32 rounding (XLA may contract the terms into fused
+    multiply-adds, so exact float32 equality with a NumPy sum is not promised)."""
+    rng = np.random.default_rng(3)
+    for dim in (1, 3, 8, 16, 17, 40):
+        cfg = net.DCSConfig(n_max=7, dim=dim)
+        c = rng.normal(size=(7, dim)).astype(np.float32)
+        x = rng.normal(size=dim).astype(np.float32)
+        state = net.init(cfg).replace(centers=jnp.asarray(c))
+        got = np.asarray(jax.jit(net.sq_distances)(state, jnp.asarray(x)))
+        want = ((c.astype(np.float64) - x) ** 2).sum(1)
+        np.testing.assert_allclose(got, want, rtol=1e-6 * dim)
