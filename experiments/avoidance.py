@@ -286,7 +286,10 @@ def load_worlds(cfg: dict):
         if cfg["run"]["test_world"]
         else sim.test_world(ms)
     )
-    return train, test
+    # [decision] run.max_segments is the capacity a world may use; each world is stored in
+    # the fewest slots (a multiple of 8) that hold it, which only makes the simulator faster
+    # (bit-identical results, see sim.fit_world)
+    return sim.fit_world(train), sim.fit_world(test)
 
 
 def build_params(cfg: dict, check_only: bool = False):
@@ -299,10 +302,13 @@ def build_params(cfg: dict, check_only: bool = False):
 
     agent = ReinforceParams.create(dcs=DCSParams.create(**cfg["dcs"]), **cfg["reinforce"])
     s = {k: v for k, v in cfg["sim"].items() if k != "sonar" and v is not None}
-    config = sim.SimConfig(max_segments=cfg["run"]["max_segments"])
     train, test = load_worlds(cfg)
-    sim_train = sim.make_params(train, sonar=cfg["sim"]["sonar"], config=config, **s)
-    sim_test = sim.make_params(test, sonar=cfg["sim"]["sonar"], config=config, **s)
+    sim_train, sim_test = (
+        sim.make_params(
+            w, sonar=cfg["sim"]["sonar"], config=sim.SimConfig(max_segments=w.max_segments), **s
+        )
+        for w in (train, test)
+    )
     if check_only:
         return None
     f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731

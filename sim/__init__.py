@@ -24,6 +24,7 @@ from .labmate import (
 )
 from .worlds import (
     World,
+    fit_world,
     load_world,
     make_world,
     random_world,
@@ -36,8 +37,8 @@ from .worlds import (
 
 __all__ = [
     "DEFAULT_MOUNTS", "LabmateEnv", "SimConfig", "SimParams", "SimState", "World", "arc_step",
-    "clearance", "drive", "in_contact", "load_world", "make_params", "make_world", "orient",
-    "orient_pose", "orient_where",
+    "clearance", "drive", "fit_world", "in_contact", "load_world", "make_params", "make_world",
+    "orient", "orient_pose", "orient_where",
     "paper_reward", "random_world", "reset", "sonar_distances", "sonar_readings", "stack_worlds",
     "step", "test_world", "training_world", "validate_params", "world_from_dict",
     "world_to_dict", "zero_reward",

@@ -10,6 +10,7 @@ Conventions: a point is ``f32[2]``; an angle is in radians, counter-clockwise fr
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 _EPS = 1e-12
@@ -28,6 +29,18 @@ def dot2(u, v):
 def unit(angle):
     """Unit vector(s) at ``angle``: ``f32[..., 2]``."""
     return jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
+
+
+def hoisted(x):
+    """``x`` computed on its own, not fused into the broadcasts that consume it.
+
+    XLA fuses a cheap-looking producer such as the ``cos``/``sin`` of a sonar's direction into
+    every element of its per-segment consumer, so each (sonar, segment) pair recomputes the
+    trigonometry; behind ``lax.optimization_barrier`` it is computed once per sonar or pose.
+    Values are unchanged (the same operations, evaluated once). Measured together with
+    :func:`pose_box_intersects`: ~5 % of the training step at 1024 seeds on CPU.
+    """
+    return jax.lax.optimization_barrier(x)
 
 
 def _norm(w):
@@ -85,9 +98,9 @@ def wedge_segment_distance(p, direction, half_angle, a, b, include_ray=True):
     wedge), so the result is exact for both. Returns ``f32[...]``, ``+inf`` where the segment
     does not enter the wedge.
     """
-    d = unit(direction)
-    dl = unit(direction + half_angle)
-    dr = unit(direction - half_angle)
+    d, dl, dr = hoisted(
+        (unit(direction), unit(direction + half_angle), unit(direction - half_angle))
+    )
     ab = b - a
     w0 = a - p
     lo = jnp.zeros(ab.shape[:-1], ab.dtype)
@@ -109,16 +122,22 @@ def wedge_segment_distance(p, direction, half_angle, a, b, include_ray=True):
     return jnp.minimum(dist, ray_segment_distance(p, d, a, b))
 
 
+def _to_frame_xy(pose, cs, px, py):
+    """:func:`to_frame` on separate coordinate arrays (``cs = (cos θ, sin θ)``)."""
+    c, s = cs
+    wx, wy = px - pose[0], py - pose[1]
+    return c * wx + s * wy, -s * wx + c * wy
+
+
 def to_frame(pose, pts):
     """Express world points ``pts [..., 2]`` in the frame of ``pose = (x, y, theta)``."""
-    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
-    w = pts - pose[:2]
-    return jnp.stack([c * w[..., 0] + s * w[..., 1], -s * w[..., 0] + c * w[..., 1]], axis=-1)
+    cs = hoisted((jnp.cos(pose[2]), jnp.sin(pose[2])))
+    return jnp.stack(_to_frame_xy(pose, cs, pts[..., 0], pts[..., 1]), axis=-1)
 
 
 def from_frame(pose, pts):
     """Map points given in the frame of ``pose`` to world coordinates."""
-    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    c, s = hoisted((jnp.cos(pose[2]), jnp.sin(pose[2])))
     x = c * pts[..., 0] - s * pts[..., 1] + pose[0]
     y = s * pts[..., 0] + c * pts[..., 1] + pose[1]
     return jnp.stack([x, y], axis=-1)
@@ -126,14 +145,29 @@ def from_frame(pose, pts):
 
 def box_segment_intersects(hx, hy, a, b):
     """Separating-axis test: does the box ``|x| <= hx, |y| <= hy`` meet segments ``[a, b]``?"""
-    e = 0.5 * (b - a)
-    c = 0.5 * (a + b)
-    ex, ey = jnp.abs(e[..., 0]), jnp.abs(e[..., 1])
+    return _box_intersects_xy(hx, hy, a[..., 0], a[..., 1], b[..., 0], b[..., 1])
+
+
+def _box_intersects_xy(hx, hy, ax, ay, bx, by):
+    ex, ey = 0.5 * (bx - ax), 0.5 * (by - ay)
+    cx, cy = 0.5 * (ax + bx), 0.5 * (ay + by)
+    aex, aey = jnp.abs(ex), jnp.abs(ey)
     return (
-        (jnp.abs(c[..., 0]) <= hx + ex)
-        & (jnp.abs(c[..., 1]) <= hy + ey)
-        & (jnp.abs(cross2(e, c)) <= hx * ey + hy * ex)
+        (jnp.abs(cx) <= hx + aex)
+        & (jnp.abs(cy) <= hy + aey)
+        & (jnp.abs(ex * cy - ey * cx) <= hx * aey + hy * aex)
     )
+
+
+def pose_box_intersects(pose, hx, hy, a, b):
+    """:func:`box_segment_intersects` for the box at ``pose``, segments in world coordinates:
+    the same arithmetic as ``box_segment_intersects(hx, hy, to_frame(pose, a), to_frame(pose,
+    b))`` on separate x/y arrays, so no stacked ``[..., 2]`` intermediate is materialized (the
+    simulator runs it in every sub-step)."""
+    cs = hoisted((jnp.cos(pose[2]), jnp.sin(pose[2])))
+    ax, ay = _to_frame_xy(pose, cs, a[..., 0], a[..., 1])
+    bx, by = _to_frame_xy(pose, cs, b[..., 0], b[..., 1])
+    return _box_intersects_xy(hx, hy, ax, ay, bx, by)
 
 
 def box_segment_distance(hx, hy, a, b):

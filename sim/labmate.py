@@ -327,11 +327,10 @@ def in_contact(pose, params: SimParams):
     w = params.world
 
     def box(_):
-        aa = g.to_frame(pose, w.walls[:, 0])
-        bb = g.to_frame(pose, w.walls[:, 1])
-        return jnp.any(
-            w.valid & g.box_segment_intersects(params.half_length, params.half_width, aa, bb)
+        hit = g.pose_box_intersects(
+            pose, params.half_length, params.half_width, w.walls[:, 0], w.walls[:, 1]
         )
+        return jnp.any(w.valid & hit)
 
     def rounded(_):
         return clearance(pose, params) <= 0.0

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dcsjax.validation import ConfigError, check_keys
+from dcsjax.validation import ConfigError, check_int, check_keys
 
 # [decision] minimum free gap between obstacles (and to the walls) in built-in/random worlds
 MIN_GAP = 1.5
@@ -202,6 +202,29 @@ def make_world(
 def segments_of(world: World) -> np.ndarray:
     """The valid segments of a single (unstacked) world as a NumPy array ``[n, 2, 2]``."""
     return np.asarray(world.walls)[np.asarray(world.valid)]
+
+
+def fit_world(world: World, multiple: int = 8, max_segments: int | None = None) -> World:
+    """The same single world in the fewest segment slots that hold its valid segments, rounded
+    up to a ``multiple`` (and at most ``max_segments``, default the world's own size).
+
+    Every per-step cost of the simulator (8 sonar wedges and 4 footprint tests per sub-step)
+    is paid for each slot, padding included, while padding rows only ever enter minimum and
+    any-reductions as ``+inf``/``False``: a fitted world gives bit-identical results, faster
+    (the training world's 22 segments in 24 slots instead of 64). ``multiple = 8`` keeps the
+    segment axis a whole number of 8-float vectors **[decision]**."""
+    if world.walls.ndim != 3:
+        raise ConfigError("fit_world: give one world, not a stack (fit each, then stack_worlds)")
+    check_int("fit_world multiple", multiple, lo=1, hi=4096)
+    cap = world.max_segments if max_segments is None else max_segments
+    seg = segments_of(world)
+    n = max(1, seg.shape[0])
+    size = min(max(cap, n), -(-n // multiple) * multiple)
+    walls = np.zeros((size, 2, 2), np.float32)
+    walls[: seg.shape[0]] = seg
+    valid = np.zeros(size, bool)
+    valid[: seg.shape[0]] = True
+    return World(jnp.asarray(walls), jnp.asarray(valid), jnp.asarray(world.start, jnp.float32))
 
 
 def stack_worlds(worlds) -> World:

@@ -202,3 +202,29 @@ def test_footprint_contact_hand_cases():
     assert clear((0, 0, 1.0), (0.3, 0.3), (0.5, 0.5), r=jnp.float32(0.375), hx=z, hy=z) == (
         pytest.approx(math.hypot(0.3, 0.3) - 0.375, abs=1e-6)
     )
+
+
+def test_pose_box_intersects_equals_the_frame_transform_test():
+    """The separate-coordinates SAT test at a pose is the same arithmetic as transforming the
+    segments into the robot frame and testing there: equal on every random case, and right on
+    hand cases."""
+    rng = np.random.default_rng(11)
+    a = jnp.asarray(rng.uniform(-2, 2, (4000, 2)), jnp.float32)
+    b = a + jnp.asarray(rng.uniform(-1, 1, (4000, 2)), jnp.float32)
+    poses = jnp.asarray(
+        np.c_[rng.uniform(-1, 1, (4000, 2)), rng.uniform(-np.pi, np.pi, 4000)], jnp.float32
+    )
+    hx, hy = jnp.float32(0.375), jnp.float32(0.25)
+    one = jax.vmap(lambda p, u, v: g.pose_box_intersects(p, hx, hy, u, v))
+    ref = jax.vmap(
+        lambda p, u, v: g.box_segment_intersects(hx, hy, g.to_frame(p, u), g.to_frame(p, v))
+    )
+    got, want = np.asarray(jax.jit(one)(poses, a, b)), np.asarray(jax.jit(ref)(poses, a, b))
+    np.testing.assert_array_equal(got, want)
+    assert 0.05 < got.mean() < 0.95  # both outcomes are exercised
+    # a wall 0.045 m beyond the front edge: free facing +x, hit once turned so that a corner
+    # reaches it (the corner's reach is at most hypot(hx, hy) = 0.4507 m)
+    wall = (jnp.asarray([[0.42, -1.0]], jnp.float32), jnp.asarray([[0.42, 1.0]], jnp.float32))
+    assert not bool(g.pose_box_intersects(jnp.zeros(3), hx, hy, *wall)[0])
+    turned = jnp.asarray([0.0, 0.0, 0.6], jnp.float32)  # corner x = .375 cos .6 + .25 sin .6
+    assert bool(g.pose_box_intersects(turned, hx, hy, *wall)[0])

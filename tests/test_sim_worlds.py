@@ -147,3 +147,43 @@ def test_config_validation():
     with pytest.raises(ConfigError, match="too many"):
         sim.training_world(max_segments=10)
     assert hash(sim.SimConfig()) == hash(sim.SimConfig())
+
+
+def test_fit_world_sizes_and_identical_simulation():
+    """A fitted world keeps its segments in order in the fewest slots (a multiple of 8, within
+    the cap) and the simulator gives bit-identical steps in it: padding never changes a result."""
+    import jax
+    import jax.numpy as jnp
+
+    w64 = sim.training_world(64)
+    w = sim.fit_world(w64)
+    n = int(np.sum(np.asarray(w64.valid)))
+    assert w.max_segments == -(-n // 8) * 8 and w.max_segments < 64
+    np.testing.assert_array_equal(segments_of(w), segments_of(w64))
+    np.testing.assert_array_equal(np.asarray(w.start), np.asarray(w64.start))
+    assert sim.fit_world(w64, multiple=1).max_segments == n
+    assert sim.fit_world(w64, multiple=16, max_segments=n).max_segments == n  # the cap wins
+    with pytest.raises(ConfigError, match="not a stack"):
+        sim.fit_world(sim.stack_worlds([w64, w64]))
+    with pytest.raises(ConfigError, match="multiple"):
+        sim.fit_world(w64, multiple=0)
+
+    def run(world):
+        cfg = sim.SimConfig(max_segments=world.max_segments)
+        env, p = sim.LabmateEnv(cfg), sim.make_params(world, config=cfg)
+        keys = jax.random.split(jax.random.key(0), 64)
+        _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, p)
+        acts = jnp.asarray(np.random.default_rng(0).uniform([0, -1], [0.5, 1], (64, 2)))
+
+        def body(states, t):  # random drives, with collisions and the orientation pass
+            k = jax.vmap(lambda kk: jax.random.fold_in(kk, t))(keys)
+            obs, states, _, done, info = env.batch_step(k, states, acts, p)
+            return states, (obs, states.pose, done, info["collision"])
+
+        _, out = jax.jit(lambda s: jax.lax.scan(body, s, jnp.arange(30)))(states)
+        return jax.tree.map(np.asarray, out)
+
+    a, b = run(w64), run(w)
+    assert a[2].any()  # trials did end
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        np.testing.assert_array_equal(x, y)
