@@ -34,6 +34,7 @@ import json
 import math
 import os
 import platform
+import re
 import shutil
 import signal
 import subprocess
@@ -1209,6 +1210,13 @@ def add_config_args(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     ap.add_argument("--no-plots", action="store_true", help="skip the plots")
     ap.add_argument("--print-config", action="store_true", help="print the resolved config")
+    ap.add_argument(
+        "--cpu-devices",
+        type=int,
+        metavar="N",
+        help="on the CPU backend, run as N XLA host devices and split the runs over them "
+        "(faster on a multi-core CPU; results equal runs in batches of runs/N)",
+    )
     ap.add_argument("--debug", action="store_true", help="show tracebacks on errors")
 
 
@@ -1253,6 +1261,8 @@ def run_cli(fn, args, argv) -> int:
     from dcsjax.validation import ConfigError
 
     try:
+        if getattr(args, "cpu_devices", None) is not None:
+            use_cpu_devices(args.cpu_devices)
         return fn(args, argv)
     except (ConfigError, FileExistsError, FileNotFoundError, PermissionError, OSError) as e:
         if args.debug:
@@ -1262,6 +1272,45 @@ def run_cli(fn, args, argv) -> int:
     except KeyboardInterrupt:
         print("interrupted: the last checkpoint is kept; continue with --resume", file=sys.stderr)
         return 130
+
+
+CPU_DEVICES_FLAG = "--xla_force_host_platform_device_count"
+
+
+def use_cpu_devices(n: int) -> None:
+    """Expose ``n`` XLA host devices; the programs split their runs over them (``--cpu-devices``).
+
+    **[decision]** Opt-in, not the default: the split changes each device's batch shape, and
+    XLA's CPU code may round the last bit of an update differently per batch shape (see the
+    README's guarantees), so a default tied to the machine's core count would make the same
+    command give other (equally valid) trajectories on another machine. On the 2-core
+    development machine two devices made the training step 1.7x faster at 1024 seeds
+    (``python -m experiments.bench_train --devices 2``), because XLA's own threading of the
+    many small per-step operations keeps two cores only partly busy.
+
+    Sets ``XLA_FLAGS`` before JAX starts its backend; refuses a conflicting flag already in
+    ``XLA_FLAGS`` and a JAX whose CPU backend was started with another device count. Does
+    nothing when JAX runs on an accelerator (the flag concerns the host platform only).
+    """
+    from dcsjax.validation import ConfigError, check_int
+
+    check_int("--cpu-devices", n, lo=1, hi=1024)
+    flags = os.environ.get("XLA_FLAGS", "")
+    have = re.search(CPU_DEVICES_FLAG + r"=(\d+)", flags)
+    if have and int(have.group(1)) != n:
+        raise ConfigError(
+            f"--cpu-devices {n} conflicts with XLA_FLAGS {have.group(0)}: drop one of them"
+        )
+    if not have:
+        os.environ["XLA_FLAGS"] = f"{flags} {CPU_DEVICES_FLAG}={n}".strip()
+    import jax
+
+    if jax.default_backend() == "cpu" and jax.local_device_count() != n:
+        raise ConfigError(
+            f"--cpu-devices {n}: JAX's CPU backend was already started with "
+            f"{jax.local_device_count()} device(s) in this process; set XLA_FLAGS="
+            f"{CPU_DEVICES_FLAG}={n} before JAX starts"
+        )
 
 
 def _diff(want, have, name: str) -> list[str]:

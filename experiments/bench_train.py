@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import functools
 import json
 import logging
@@ -221,12 +222,15 @@ def _block(x):
 # ---------------------------------------------------------------------------------------------
 
 
-def bench_jax(n_seeds: int, n_steps: int, repeats: int, trials: int, sets=(), log=None) -> dict:
-    """Time ``Program.chunk`` for ``n_seeds`` seeds (see the module docstring)."""
+def bench_jax(
+    n_seeds: int, n_steps: int, repeats: int, trials: int, sets=(), log=None, devices: int = 1
+) -> dict:
+    """Time ``Program.chunk`` for ``n_seeds`` seeds (see the module docstring), split over
+    ``devices`` local devices as ``train()`` splits them (``jax.shard_map``)."""
     from experiments.avoidance import _chunk_keys, build_params, get_program, seed_keys, static_of
 
     cfg = make_config(n_seeds, n_steps, trials, sets)
-    st = static_of(cfg)
+    st = dataclasses.replace(static_of(cfg), n_devices=devices)
     prog = get_program(st)
     params = build_params(cfg)
     skeys = seed_keys(cfg["run"]["root_seed"], st.n_seeds)
@@ -257,7 +261,7 @@ def bench_jax(n_seeds: int, n_steps: int, repeats: int, trials: int, sets=(), lo
         # other hyper-parameter values, same static configuration: must not recompile
         sets2 = [*sets, f"beta_mu={2.0 * cfg['reinforce']['beta_mu']!r}"]
         cfg2 = make_config(n_seeds, n_steps, trials, sets2)
-        assert static_of(cfg2) == st
+        assert dataclasses.replace(static_of(cfg2), n_devices=devices) == st
         params2 = build_params(cfg2)
         cache0 = chunk_cache_size(prog)
         m1 = clog.mark()
@@ -272,6 +276,7 @@ def bench_jax(n_seeds: int, n_steps: int, repeats: int, trials: int, sets=(), lo
     agent_b, buf_b = tree_nbytes(carry["agent"]), tree_nbytes(carry["buffer"])
     row = {
         "seeds": n_seeds,
+        "devices": devices,
         "steps": st.chunk_steps,
         "repeats": repeats,
         "seconds": times,
@@ -705,6 +710,13 @@ def parse_args(argv):
         default=300,
         help="training steps before the profile (grown networks)",
     )
+    ap.add_argument(
+        "--devices",
+        type=int,
+        default=1,
+        help="split the seeds over this many local devices, as train() does (on a CPU: set "
+        "XLA_FLAGS=--xla_force_host_platform_device_count=N first; seed counts must divide)",
+    )
     ap.add_argument("--out", type=Path, help="also write the JSON here")
     ap.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     args = ap.parse_args(argv)
@@ -714,6 +726,20 @@ def parse_args(argv):
         ap.error(f"--seeds {args.seeds!r}: expected comma-separated integers, e.g. 1,16,64")
     if not args.seed_list or min(args.seed_list) < 1:
         ap.error("--seeds: give at least one seed count >= 1")
+    if args.devices < 1:
+        ap.error(f"--devices = {args.devices} is out of range: must be >= 1")
+    if args.devices > 1:
+        import jax
+
+        have = jax.local_device_count()
+        if args.devices > have:
+            ap.error(
+                f"--devices = {args.devices} but JAX sees {have} local device(s); on a CPU set "
+                f"XLA_FLAGS=--xla_force_host_platform_device_count={args.devices}"
+            )
+        bad = [n for n in args.seed_list if n % args.devices]
+        if bad:
+            ap.error(f"--seeds {bad} are not multiples of --devices = {args.devices}")
     for name in ("steps", "repeats", "profile_batch", "profile_steps", "profile_warmup"):
         v = getattr(args, name)
         if v is not None and v < (10 if name in ("steps", "profile_warmup") else 1):
@@ -741,7 +767,8 @@ def main(argv=None) -> dict:
         out["numpy_one_seed"] = bench_numpy(args.numpy_steps, args.trials, args.set)
     rows = []
     for n in args.seed_list:
-        row = bench_jax(n, args.steps or default_steps(n), args.repeats, args.trials, args.set, log)
+        steps = args.steps or default_steps(n)
+        row = bench_jax(n, steps, args.repeats, args.trials, args.set, log, args.devices)
         if args.numpy_steps:
             row["ratio_to_numpy"] = row["agent_steps_per_s"] / out["numpy_one_seed"]["steps_per_s"]
         rows.append(row)

@@ -208,3 +208,36 @@ def test_command_writes_a_loadable_dataset(tmp_path, capsys):
     (out / "results.npz").write_bytes((out / "results.npz").read_bytes()[:100])
     with pytest.raises(R.ResultsError, match="integrity"):
         R.load(out)
+
+
+def test_cpu_devices_option_splits_the_runs_and_refuses_conflicts(tmp_path):
+    """``--cpu-devices 2`` starts JAX with two host devices, so the runs are split over them
+    (the provenance lists both); a bad count or a conflicting XLA_FLAGS is one line, exit 2,
+    before anything is written."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    def cli(*args, flags=""):
+        env = {**os.environ, "XLA_FLAGS": flags}
+        return subprocess.run(
+            [sys.executable, "-m", "experiments.avoidance", *SMALL, "--no-plots", *args],
+            capture_output=True,
+            text=True,
+            env=env,
+            cwd=Path(__file__).resolve().parents[1],
+            timeout=300,
+        )
+
+    r = cli("--cpu-devices", "2", "--set", SMALL_SET[0], "--out", str(tmp_path / "two"))
+    assert r.returncode == 0, r.stderr
+    prov = json.loads((tmp_path / "two" / "config.json").read_text())["provenance"]
+    assert len(prov["devices"]) == 2 and all("cpu" in d.lower() for d in prov["devices"])
+    for args, flags, msg in [
+        (["--cpu-devices", "0"], "", "--cpu-devices = 0 is out of range"),
+        (["--cpu-devices", "2"], "--xla_force_host_platform_device_count=3", "conflicts"),
+    ]:
+        r = cli(*args, "--out", str(tmp_path / "bad"), flags=flags)
+        assert r.returncode == 2 and msg in r.stderr and len(r.stderr.splitlines()) == 1
+        assert not (tmp_path / "bad").exists()
