@@ -46,10 +46,13 @@ def test_default_steps_and_argument_errors(capsys):
     with pytest.raises(SystemExit):
         B.parse_args(["--steps", "3"])
     assert "--seeds" in capsys.readouterr().err
-    # more devices than JAX sees (the suite runs on one CPU device) names the XLA flag
+    # more devices than JAX sees names the XLA flag to set
+    import jax
+
+    n = jax.local_device_count() + 1
     with pytest.raises(SystemExit):
-        B.parse_args(["--devices", "2"])
-    assert "xla_force_host_platform_device_count=2" in capsys.readouterr().err
+        B.parse_args(["--devices", str(n)])
+    assert f"xla_force_host_platform_device_count={n}" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         B.parse_args(["--devices", "0"])
     assert "--devices = 0 is out of range" in capsys.readouterr().err
