@@ -349,8 +349,7 @@ def insert_distance_driven(st: dict, x, fwd: dict, p: dict) -> bool:
 
 def diverged(st: dict, p: dict) -> bool:
     """Non-finite centers / resources / outputs (any slot), |V_j| > value_bound or
-    σ_j > sigma_max on an active unit. (The JAX step reads finiteness off one float32 sum, so
-    there a sum that overflows counts too; the tests stay far from that.)"""
+    σ_j > sigma_max on an active unit."""
     for name in ("centers", "resource", "mu", "sigma", "value"):
         for v in np.asarray(st[name]).ravel():
             if not math.isfinite(v):

@@ -393,13 +393,13 @@ def _diverged(n: net.DCSState, p: ReinforceParams) -> jax.Array:
     """Non-finite outputs, centers or resources, ``|V_j| > value_bound`` or ``σ_j > sigma_max``
     (lateral strengths are in [0, 1] by construction and are not checked).
 
-    Finiteness is read off one float32 sum of every entry: NaN or ±inf anywhere makes it
-    non-finite, and so does a sum that overflows (entries near 1e38, far beyond any working
-    network) **[decision]**. One plain reduction per leaf instead of an ``isfinite`` pass and a
-    boolean reduction: this check runs every step for every agent and cost about a tenth of the
-    training step at 1024 seeds on CPU (``experiments/bench_train.py``)."""
+    Finiteness is read off the largest ``|x|`` of each leaf (NaN propagates through the
+    maximum, so ``max < inf`` holds exactly when every entry is finite): plain reductions
+    instead of an ``isfinite`` pass and a boolean reduction, which cost about a tenth of the
+    training step at 1024 seeds on CPU (a float32 sum of each leaf is as fast, but would also
+    flag a sum that overflows)."""
     leaves = [n.centers, n.resource, *jax.tree.leaves(n.outputs)]
-    finite = jnp.isfinite(sum(jnp.sum(x) for x in leaves))
+    finite = jnp.max(jnp.stack([jnp.max(jnp.abs(x)) for x in leaves])) < jnp.inf
     act = n.active
     vmax = jnp.max(jnp.where(act, jnp.abs(n.outputs["value"]), 0.0))
     smax = jnp.max(jnp.where(act[:, None], n.outputs["sigma"], 0.0))

@@ -280,3 +280,30 @@ def test_grow_where_equals_growing_every_agent():
     for a, b in zip(jax.tree.leaves(part.net), jax.tree.leaves(same.net)):
         off = ~np.asarray(mask)
         np.testing.assert_array_equal(np.asarray(a)[off], np.asarray(b)[off])
+
+
+def test_divergence_check_flags_exactly_the_non_finite_and_out_of_bound():
+    """NaN or inf in any leaf (inactive slots included) flags divergence; huge finite values
+    do not, unless they break the |V| or σ bounds on an active unit."""
+    from dcsjax.reinforce import _diverged
+
+    ctl = ReinforceDCS(n_max=6, obs_dim=3)
+    p = ReinforceParams.create()
+    base = ctl.init(rules=[prior_rule(3, 2.0, 0.3, 0.1, 0.1)]).net
+    assert not bool(_diverged(base, p))
+    big = base.outputs["mu"].at[0, 0].set(3e38)  # finite, mu has no bound
+    assert not bool(_diverged(base.replace(outputs={**base.outputs, "mu": big}), p))
+    for leaf, idx, v in [
+        ("resource", (5,), np.nan),  # an inactive slot
+        ("centers", (0, 1), np.inf),
+        ("centers", (3, 2), -np.inf),
+        ("sigma", (0, 1), np.nan),
+    ]:
+        if leaf in ("resource", "centers"):
+            bad = base.replace(**{leaf: getattr(base, leaf).at[idx].set(v)})
+        else:
+            bad = base.replace(outputs={**base.outputs, leaf: base.outputs[leaf].at[idx].set(v)})
+        assert bool(jax.jit(_diverged)(bad, p)), (leaf, idx, v)
+    v = base.outputs["value"]
+    assert bool(_diverged(base.replace(outputs={**base.outputs, "value": v.at[0].set(2e4)}), p))
+    assert not bool(_diverged(base.replace(outputs={**base.outputs, "value": v.at[4].set(2e4)}), p))
