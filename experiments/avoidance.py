@@ -1261,7 +1261,7 @@ def run_cli(fn, args, argv) -> int:
     from dcsjax.validation import ConfigError
 
     try:
-        if getattr(args, "cpu_devices", None) is not None:
+        if args.cpu_devices is not None:
             use_cpu_devices(args.cpu_devices)
         return fn(args, argv)
     except (ConfigError, FileExistsError, FileNotFoundError, PermissionError, OSError) as e:

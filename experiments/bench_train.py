@@ -731,11 +731,13 @@ def parse_args(argv):
     if args.devices > 1:
         import jax
 
+        from experiments.avoidance import CPU_DEVICES_FLAG
+
         have = jax.local_device_count()
         if args.devices > have:
             ap.error(
                 f"--devices = {args.devices} but JAX sees {have} local device(s); on a CPU set "
-                f"XLA_FLAGS=--xla_force_host_platform_device_count={args.devices}"
+                f"XLA_FLAGS={CPU_DEVICES_FLAG}={args.devices}"
             )
         bad = [n for n in args.seed_list if n % args.devices]
         if bad:

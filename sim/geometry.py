@@ -31,18 +31,6 @@ def unit(angle):
     return jnp.stack([jnp.cos(angle), jnp.sin(angle)], axis=-1)
 
 
-def hoisted(x):
-    """``x`` computed on its own, not fused into the broadcasts that consume it.
-
-    XLA fuses a cheap-looking producer such as the ``cos``/``sin`` of a sonar's direction into
-    every element of its per-segment consumer, so each (sonar, segment) pair recomputes the
-    trigonometry; behind ``lax.optimization_barrier`` it is computed once per sonar or pose.
-    Values are unchanged (the same operations, evaluated once). Measured together with
-    :func:`pose_box_intersects`: ~5 % of the training step at 1024 seeds on CPU.
-    """
-    return jax.lax.optimization_barrier(x)
-
-
 def _norm(w):
     return jnp.sqrt(jnp.maximum(dot2(w, w), 0.0))
 
@@ -98,7 +86,10 @@ def wedge_segment_distance(p, direction, half_angle, a, b, include_ray=True):
     wedge), so the result is exact for both. Returns ``f32[...]``, ``+inf`` where the segment
     does not enter the wedge.
     """
-    d, dl, dr = hoisted(
+    # behind the barrier the trigonometry is computed once per wedge; without it XLA fuses
+    # the cos/sin into every (wedge, segment) element of the consumers below (measured in the
+    # compiled sonar cast: ~5 % of the training step at 1024 seeds on CPU; same values)
+    d, dl, dr = jax.lax.optimization_barrier(
         (unit(direction), unit(direction + half_angle), unit(direction - half_angle))
     )
     ab = b - a
@@ -122,22 +113,21 @@ def wedge_segment_distance(p, direction, half_angle, a, b, include_ray=True):
     return jnp.minimum(dist, ray_segment_distance(p, d, a, b))
 
 
-def _to_frame_xy(pose, cs, px, py):
-    """:func:`to_frame` on separate coordinate arrays (``cs = (cos θ, sin θ)``)."""
-    c, s = cs
+def _to_frame_xy(pose, px, py):
+    """:func:`to_frame` on separate coordinate arrays."""
+    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
     wx, wy = px - pose[0], py - pose[1]
     return c * wx + s * wy, -s * wx + c * wy
 
 
 def to_frame(pose, pts):
     """Express world points ``pts [..., 2]`` in the frame of ``pose = (x, y, theta)``."""
-    cs = hoisted((jnp.cos(pose[2]), jnp.sin(pose[2])))
-    return jnp.stack(_to_frame_xy(pose, cs, pts[..., 0], pts[..., 1]), axis=-1)
+    return jnp.stack(_to_frame_xy(pose, pts[..., 0], pts[..., 1]), axis=-1)
 
 
 def from_frame(pose, pts):
     """Map points given in the frame of ``pose`` to world coordinates."""
-    c, s = hoisted((jnp.cos(pose[2]), jnp.sin(pose[2])))
+    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
     x = c * pts[..., 0] - s * pts[..., 1] + pose[0]
     y = s * pts[..., 0] + c * pts[..., 1] + pose[1]
     return jnp.stack([x, y], axis=-1)
@@ -164,9 +154,8 @@ def pose_box_intersects(pose, hx, hy, a, b):
     the same arithmetic as ``box_segment_intersects(hx, hy, to_frame(pose, a), to_frame(pose,
     b))`` on separate x/y arrays, so no stacked ``[..., 2]`` intermediate is materialized (the
     simulator runs it in every sub-step)."""
-    cs = hoisted((jnp.cos(pose[2]), jnp.sin(pose[2])))
-    ax, ay = _to_frame_xy(pose, cs, a[..., 0], a[..., 1])
-    bx, by = _to_frame_xy(pose, cs, b[..., 0], b[..., 1])
+    ax, ay = _to_frame_xy(pose, a[..., 0], a[..., 1])
+    bx, by = _to_frame_xy(pose, b[..., 0], b[..., 1])
     return _box_intersects_xy(hx, hy, ax, ay, bx, by)
 
 

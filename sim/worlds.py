@@ -192,11 +192,15 @@ def make_world(
         raise ConfigError(
             f"{name}: the world is not closed: a ray from the start at {a:.0f} deg meets no wall"
         )
-    walls = np.zeros((max_segments, 2, 2), np.float32)
-    walls[:n] = seg
-    valid = np.zeros(max_segments, bool)
-    valid[:n] = True
-    return World(jnp.asarray(walls), jnp.asarray(valid), jnp.asarray(st, jnp.float32))
+    return _padded(seg, st, max_segments)
+
+
+def _padded(seg: np.ndarray, start, size: int) -> World:
+    """Segments ``[n, 2, 2]`` in the first ``n`` of ``size`` slots, the rest masked."""
+    walls = np.zeros((size, 2, 2), np.float32)
+    walls[: len(seg)] = seg
+    valid = np.arange(size) < len(seg)
+    return World(jnp.asarray(walls), jnp.asarray(valid), jnp.asarray(start, jnp.float32))
 
 
 def segments_of(world: World) -> np.ndarray:
@@ -219,12 +223,7 @@ def fit_world(world: World, multiple: int = 8, max_segments: int | None = None) 
     cap = world.max_segments if max_segments is None else max_segments
     seg = segments_of(world)
     n = max(1, seg.shape[0])
-    size = min(max(cap, n), -(-n // multiple) * multiple)
-    walls = np.zeros((size, 2, 2), np.float32)
-    walls[: seg.shape[0]] = seg
-    valid = np.zeros(size, bool)
-    valid[: seg.shape[0]] = True
-    return World(jnp.asarray(walls), jnp.asarray(valid), jnp.asarray(world.start, jnp.float32))
+    return _padded(seg, world.start, min(max(cap, n), -(-n // multiple) * multiple))
 
 
 def stack_worlds(worlds) -> World:

@@ -138,24 +138,10 @@ def test_wedge_minimum_matches_dense_ray_fan_on_random_worlds():
         pts = rng.uniform(0.3, 9.7, (40, 2))
         angs = rng.uniform(-np.pi, np.pi, 40)
         half = math.radians(10.0)
-        ours = np.asarray(
-            wedge(
-                jnp.asarray(pts, jnp.float32),
-                jnp.asarray(angs, jnp.float32),
-                half,
-                jnp.asarray(segs[:, 0], jnp.float32),
-                jnp.asarray(segs[:, 1], jnp.float32),
-            )
-        ).min(axis=1)
-        fast = np.asarray(
-            wedge_fast(
-                jnp.asarray(pts, jnp.float32),
-                jnp.asarray(angs, jnp.float32),
-                half,
-                jnp.asarray(segs[:, 0], jnp.float32),
-                jnp.asarray(segs[:, 1], jnp.float32),
-            )
-        ).min(axis=1)
+        f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+        args = (f32(pts), f32(angs), half, f32(segs[:, 0]), f32(segs[:, 1]))
+        ours = np.asarray(wedge(*args)).min(axis=1)
+        fast = np.asarray(wedge_fast(*args)).min(axis=1)
         np.testing.assert_allclose(fast, ours, rtol=1e-5)  # without the extra ray cast
         for i in range(len(pts)):
             ref = fan_min(pts[i], angs[i], half, segs)
