@@ -1,5 +1,6 @@
 """A pure-JAX TRC Labmate simulator with cone sonars (paper §4.1-4.2); see docs/simulator.md."""
 
+from . import reward
 from .labmate import (
     DEFAULT_MOUNTS,
     LabmateEnv,
@@ -14,14 +15,13 @@ from .labmate import (
     orient,
     orient_pose,
     orient_where,
-    paper_reward,
     reset,
     sonar_distances,
     sonar_readings,
     step,
     validate_params,
-    zero_reward,
 )
+from .reward import from_potentials, paper_reward, psi, reinforcement, zero_reward
 from .worlds import (
     World,
     fit_world,
@@ -37,9 +37,9 @@ from .worlds import (
 
 __all__ = [
     "DEFAULT_MOUNTS", "LabmateEnv", "SimConfig", "SimParams", "SimState", "World", "arc_step",
-    "clearance", "drive", "fit_world", "in_contact", "load_world", "make_params", "make_world",
-    "orient", "orient_pose", "orient_where",
-    "paper_reward", "random_world", "reset", "sonar_distances", "sonar_readings", "stack_worlds",
-    "step", "test_world", "training_world", "validate_params", "world_from_dict",
-    "world_to_dict", "zero_reward",
+    "clearance", "drive", "fit_world", "from_potentials", "in_contact", "load_world",
+    "make_params", "make_world", "orient", "orient_pose", "orient_where", "paper_reward", "psi",
+    "random_world", "reinforcement", "reset", "reward", "sonar_distances", "sonar_readings",
+    "stack_worlds", "step", "test_world", "training_world", "validate_params",
+    "world_from_dict", "world_to_dict", "zero_reward",
 ]

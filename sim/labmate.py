@@ -39,6 +39,7 @@ import numpy as np
 from dcsjax.validation import ConfigError, check_int, check_real
 
 from . import geometry as g
+from .reward import paper_reward
 from .worlds import World, training_world
 
 # --------------------------------------------------------------------------- config / params
@@ -117,6 +118,8 @@ class SimParams:
     free_dist: jax.Array  # orientation: front distance counted as free space (m)
     orient_margin: jax.Array  # orientation: clearance kept beyond contact/trigger (m)
     heading_jitter: jax.Array  # reset: start heading + U(-j, j) (rad)
+    psi_weights: jax.Array  # f32[K] c_i of eq. 18 (the reward, sim.reward): 1 on sonars 0-3
+    reward_collision: jax.Array  # r_final: the reinforcement when a collision ends a trial
     world: World
 
     def replace(self, **kw) -> SimParams:
@@ -160,6 +163,8 @@ def make_params(
         free_dist=1.0,  # [decision] "front sensors indicate free space" = all >= 1 m
         orient_margin=0.05,
         heading_jitter=math.pi,  # [decision] reset at the start position, random heading
+        psi_weights=(np.arange(k) < min(4, k)).astype(np.float32),  # eq. 18: the front sonars
+        reward_collision=-100.0,  # r_final (paper §4.2)
     )
     unknown = set(overrides) - set(values) - {"world"}
     if unknown:
@@ -195,27 +200,47 @@ def _ring_mounts(k):
     return np.stack([0.375 * np.cos(a), 0.375 * np.sin(a), a], axis=1).astype(np.float32)
 
 
+# (lo, hi, lo_open, hi_open) of every scalar field, in the order they are checked; the
+# experiment's configuration takes its ranges from here. trigger_dist's upper bound is x_max.
+PARAM_RANGES = {
+    "dt": (0.0, 10.0, True, False),
+    "v_max": (0.0, 5.0, False, False),
+    "v_min": (-5.0, 0.0, False, False),
+    "omega_max": (0.0, 20.0, False, False),
+    "acc_v": (0.0, None, True, False),
+    "acc_omega": (0.0, None, True, False),
+    "half_length": (0.0, 5.0, False, False),
+    "half_width": (0.0, 5.0, False, False),
+    "radius": (0.0, 5.0, False, False),
+    "cone_width": (0.0, 2.0944, False, False),
+    "noise": (0.0, 1.0, False, False),
+    "x_min": (0.0, None, False, False),
+    "x_max": (0.0, 100.0, True, False),
+    "trigger_dist": (0.0, None, False, False),
+    "free_dist": (0.0, None, False, False),
+    "orient_margin": (0.0, 1.0, False, False),
+    "heading_jitter": (0.0, 3.1416, False, False),
+    "reward_collision": (-1e6, 0.0, False, False),
+}
+
+
 def validate_params(p: SimParams, config: SimConfig) -> None:
     """Check every traced value (scalars or arrays) outside ``jit``."""
-    check_real("SimParams.dt", p.dt, lo=0.0, lo_open=True, hi=10.0)
-    check_real("SimParams.v_max", p.v_max, lo=0.0, hi=5.0)
-    check_real("SimParams.v_min", p.v_min, lo=-5.0, hi=0.0)
-    check_real("SimParams.omega_max", p.omega_max, lo=0.0, hi=20.0)
-    check_real("SimParams.acc_v", p.acc_v, lo=0.0, lo_open=True)
-    check_real("SimParams.acc_omega", p.acc_omega, lo=0.0, lo_open=True)
-    check_real("SimParams.half_length", p.half_length, lo=0.0, hi=5.0)
-    check_real("SimParams.half_width", p.half_width, lo=0.0, hi=5.0)
-    check_real("SimParams.radius", p.radius, lo=0.0, hi=5.0)
-    check_real("SimParams.cone_width", p.cone_width, lo=0.0, hi=2.0944)
-    check_real("SimParams.noise", p.noise, lo=0.0, hi=1.0)
-    check_real("SimParams.x_min", p.x_min, lo=0.0)
-    check_real("SimParams.x_max", p.x_max, lo=0.0, lo_open=True, hi=100.0)
-    if np.any(np.asarray(p.x_min) >= np.asarray(p.x_max)):
-        raise ConfigError(f"SimParams.x_min = {p.x_min} is out of range: must be < x_max")
-    check_real("SimParams.trigger_dist", p.trigger_dist, lo=0.0, hi=float(np.max(p.x_max)))
-    check_real("SimParams.free_dist", p.free_dist, lo=0.0)
-    check_real("SimParams.orient_margin", p.orient_margin, lo=0.0, hi=1.0)
-    check_real("SimParams.heading_jitter", p.heading_jitter, lo=0.0, hi=3.1416)
+    for name, (lo, hi, lo_open, hi_open) in PARAM_RANGES.items():
+        if name != "trigger_dist":
+            bounds = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
+            check_real(f"SimParams.{name}", getattr(p, name), **bounds)
+        elif np.any(np.asarray(p.x_min) >= np.asarray(p.x_max)):
+            raise ConfigError(f"SimParams.x_min = {p.x_min} is out of range: must be < x_max")
+        else:
+            check_real("SimParams.trigger_dist", p.trigger_dist, lo=0.0, hi=float(np.max(p.x_max)))
+    check_real("SimParams.psi_weights", p.psi_weights, lo=0.0)
+    c = np.asarray(p.psi_weights)
+    if c.shape[-1:] != (config.n_sonars,) or np.any(c < 0) or np.any(c.sum(-1) <= 0):
+        raise ConfigError(
+            f"SimParams.psi_weights = {c.tolist()} is not allowed: n_sonars = {config.n_sonars} "
+            "weights >= 0 (eq. 18's c_i) with a positive sum"
+        )
     m = np.asarray(p.mounts)
     if m.shape[-2:] != (config.n_sonars, 3) or not np.all(np.isfinite(m)):
         raise ConfigError(
@@ -510,29 +535,13 @@ def orient_where(keys, states, mask, params, config: SimConfig, params_axis=None
 # --------------------------------------------------------------------------- env
 
 
-def zero_reward(state, action, next_state, info, params):
-    """Default reward hook: 0 (the RL experiment computes its own reinforcement)."""
-    return jnp.array(0.0, jnp.float32)
-
-
-def paper_reward(state, action, next_state, info, params):
-    """Example hook, eqs. (17)-(18): ``r = Psi(s_t) - Psi(s_{t-1})``, -100 at a collision."""
-
-    def psi(s):
-        phi = jnp.sqrt(jnp.clip((s - params.x_min) / (params.x_max - params.x_min), 0.0, 1.0))
-        c = params.trigger_mask.astype(jnp.float32)
-        return jnp.sum(c * phi) / jnp.sum(c)
-
-    r = psi(info["terminal_obs"]) - psi(state.readings)
-    return jnp.where(info["collision"], -100.0, r)
-
-
 class LabmateEnv:
     """The simulator with a fixed static config (hashable; safe to close over in ``jit``)."""
 
     def __init__(self, config: SimConfig | None = None, reward_fn: Callable | None = None):
         self.config = config or SimConfig()
-        self.reward_fn = reward_fn or zero_reward
+        # [decision] the environment's reward is the paper's (eqs. 17-18, r_final; sim.reward)
+        self.reward_fn = reward_fn or paper_reward
 
     def default_params(self, world: World | None = None, **kw) -> SimParams:
         return make_params(world, config=self.config, **kw)
@@ -649,5 +658,5 @@ def reset(key, params: SimParams, config: SimConfig | None = None):
 
 
 def step(key, state: SimState, action, params: SimParams, config: SimConfig | None = None):
-    """Functional form of :meth:`LabmateEnv.step` (zero reward)."""
+    """Functional form of :meth:`LabmateEnv.step` (the paper's reward)."""
     return _env(config).step(key, state, action, params)

@@ -94,7 +94,8 @@ class NumpyLabmate:
         self.p = {k: f(getattr(params, k)) for k in (
             "dt", "v_min", "v_max", "omega_max", "acc_v", "acc_omega", "half_length",
             "half_width", "radius", "cone_width", "noise", "x_min", "x_max", "trigger_dist",
-            "free_dist", "orient_margin")}
+            "free_dist", "orient_margin", "reward_collision")}
+        self.psi_weights = np.asarray(params.psi_weights, np.float64)
         self.mounts = np.asarray(params.mounts, np.float64)
         self.trig = np.asarray(params.trigger_mask, bool)
         w = params.world
@@ -132,6 +133,22 @@ class NumpyLabmate:
         noisy = np.clip(true * (1 + p["noise"] * self.rng.standard_normal(true.shape)),
                         p["x_min"], p["x_max"])
         return np.where(true >= p["x_max"], p["x_max"], noisy)
+
+    def psi(self, readings) -> float:
+        """Eqs. 17-18 as a loop: Ψ(s) = Σ c_i φ(s_i)/Σ c_i, φ(x) = sqrt((x − x_min)/(x_max −
+        x_min)) clipped to [0, 1], c = ``psi_weights``."""
+        num = den = 0.0
+        for c, x in zip(self.psi_weights, readings):
+            z = min(max((x - self.p["x_min"]) / (self.p["x_max"] - self.p["x_min"]), 0.0), 1.0)
+            num += c * math.sqrt(z)
+            den += c
+        return num / den
+
+    def reward(self, prev_readings, readings, collision: bool) -> float:
+        """The environment's reward: Ψ(s_t) − Ψ(s_{t−1}), ``reward_collision`` at a collision."""
+        if collision:
+            return self.p["reward_collision"]
+        return self.psi(readings) - self.psi(prev_readings)
 
     def step(self, action):
         p = self.p
