@@ -2,9 +2,15 @@
 
 The network (:mod:`dcsjax.network`) is a pytree of fixed-size masked arrays; every operation is
 a pure function that works under ``jax.jit`` and ``jax.vmap``. Learning rules built on it:
-:mod:`dcsjax.supervised` (on-line regression) and :mod:`dcsjax.unsupervised` (growing vector
-quantization with a topology preserving lateral structure). :mod:`dcsjax.fuzzy` reads a network
-as Sugeno rules and builds one from rules; :mod:`dcsjax.topology` checks the learned topology.
+:mod:`dcsjax.supervised` (on-line regression), :mod:`dcsjax.unsupervised` (growing vector
+quantization with a topology preserving lateral structure) and :mod:`dcsjax.reinforce` (the
+paper's REINFORCE controller and critic in one DCS). :mod:`dcsjax.fuzzy` reads a network as
+Sugeno rules and builds one from rules; :mod:`dcsjax.topology` checks the learned topology.
+:mod:`dcsjax.stats`, :mod:`dcsjax.results` and :mod:`dcsjax.plots` (statistics over seeds,
+results on disk, figures) load on first use.
+
+This package is the bottom layer: it imports neither the simulator (:mod:`sim`) nor the
+experiment (:mod:`experiments.avoidance`).
 """
 
 from dcsjax import fuzzy, network, probes, topology
@@ -26,19 +32,36 @@ from dcsjax.network import (
     predict,
     readout,
 )
+from dcsjax.reinforce import AgentState, ReinforceDCS, ReinforceParams, prior_rule
 from dcsjax.supervised import Supervised, SupervisedParams, SupervisedState
 from dcsjax.unsupervised import VectorQuantizer, VQParams, VQState
 from dcsjax.validation import ConfigError
 
 __version__ = "0.1.0"
 
+# [decision] submodules with heavier dependencies (scipy, xarray, matplotlib) load on first
+# attribute access, so `import dcsjax` stays light
+_LAZY = ("plots", "reference_numpy", "results", "stats")
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return importlib.import_module(f"dcsjax.{name}")
+    raise AttributeError(f"module 'dcsjax' has no attribute {name!r}")
+
+
 __all__ = [
+    "AgentState",
     "ConfigError",
     "DCSConfig",
     "DCSParams",
     "DCSState",
     "Forward",
     "FuzzyRule",
+    "ReinforceDCS",
+    "ReinforceParams",
     "RuleTable",
     "Supervised",
     "SupervisedParams",
@@ -58,10 +81,15 @@ __all__ = [
     "insert_prototype",
     "kohonen",
     "network",
+    "plots",
     "predict",
+    "prior_rule",
     "probes",
     "readout",
+    "reference_numpy",
+    "results",
     "rules_to_network",
     "stack",
+    "stats",
     "topology",
 ]

@@ -1,14 +1,16 @@
 """Plots of results over seeds and grids of hyper-parameters (matplotlib; never shows).
 
-Every function takes the :class:`xarray.Dataset` of :func:`dcsjax.results.load` — a single run
+Every function takes an :class:`xarray.Dataset` of per-run results (e.g. the experiment's,
+``experiments.avoidance.load``) — a single run
 (dims ``seed``, ``trial``, ``eval``) or a sweep (the same variables with one leading dim per grid
 axis, listed in order in ``ds.attrs["grid_axes"]``) — and an optional ``ax``; it draws into that
 Axes (or a new figure) and returns it, so notebooks can compose panels::
 
     import matplotlib.pyplot as plt
-    from dcsjax import plots, results
+    from dcsjax import plots
+    from experiments.avoidance import load
 
-    ds = results.load("runs/sweep")
+    ds = load("runs/sweep")
     fig, axs = plt.subplots(1, 3, figsize=(15, 4), layout="constrained")
     plots.sensitivity(ds, "beta_mu", "learned", by="beta_sigma", ax=axs[0])
     plots.heatmap(ds, "beta_mu", "beta_sigma", "trials_to_criterion", ax=axs[1])
@@ -26,7 +28,6 @@ dim (and any of the grid dims):
   seeds with a 95 % Wilson score interval (:func:`dcsjax.stats.wilson_interval`);
 * ``"met_criterion"``: whether a seed ever met the criterion (``trials_to_criterion >= 0``);
 * ``"trials_to_criterion"``: continuous, censored — see below;
-* ``"final_collision_rate"``: :func:`final_collision_rate` with ``last=500``;
 * any other per-seed variable (``final_units``, ``max_trapped_run``, …) by name; a per-evaluation
   variable (``eval_speed``, …) by name gives its value at the final evaluation.
 
@@ -69,7 +70,7 @@ from dcsjax.validation import ConfigError, check_choice, check_int, check_real
 
 __all__ = [
     "distribution",
-    "final_collision_rate",
+    "final_mean",
     "grid_axes",
     "heatmap",
     "learning_curves",
@@ -79,12 +80,11 @@ __all__ = [
 ]
 
 _RUN_DIMS = ("seed", "trial", "eval")
-BUILTIN_METRICS = ("learned", "met_criterion", "trials_to_criterion", "final_collision_rate")
+BUILTIN_METRICS = ("learned", "met_criterion", "trials_to_criterion")
 _LABELS = {
     "learned": "fraction learned (final evaluation)",
     "met_criterion": "fraction that ever met the criterion",
     "trials_to_criterion": "trials to criterion",
-    "final_collision_rate": "collision rate, last 500 trials",
     "diverged": "fraction diverged",
 }
 
@@ -129,7 +129,7 @@ def _hint(name: str, choices: Sequence[str]) -> str:
 
 def _check_ds(ds) -> None:
     if not isinstance(ds, xr.Dataset):
-        raise ConfigError(f"expected an xarray.Dataset (dcsjax.results.load), got {type(ds)}")
+        raise ConfigError(f"expected an xarray.Dataset (e.g. dcsjax.results.load), got {type(ds)}")
 
 
 def grid_axes(ds: xr.Dataset) -> list[str]:
@@ -225,20 +225,21 @@ def _sorted(obj, axes: Sequence[str]):
 # ---- metrics ---------------------------------------------------------------------------------
 
 
-def final_collision_rate(ds: xr.Dataset, last: int = 500) -> xr.DataArray:
-    """Per run, the mean of ``collided`` over its last ``last`` *reached* trials.
+def final_mean(ds: xr.Dataset, var: str, last: int = 500) -> xr.DataArray:
+    """Per run, the mean of the per-trial variable ``var`` over its last ``last`` *reached*
+    trials (a callable metric: ``functools.partial(final_mean, var="collided")``).
 
     [decision] Seeds advance through trials at their own pace, so trials not reached are NaN at
     different places; each seed's own last ``last`` finite trials are used (all of them if it
     reached fewer; NaN if none). Example::
 
-        final_collision_rate(ds, last=200).median("seed")
+        final_mean(ds, "speed", last=200).median("seed")
     """
     _check_ds(ds)
-    last = check_int("final_collision_rate: last", last, lo=1)
-    x = _check_var(ds, "collided")
+    last = check_int("final_mean: last", last, lo=1)
+    x = _check_var(ds, var)
     if "trial" not in x.dims:
-        raise ConfigError("final_collision_rate: 'collided' has no 'trial' dim")
+        raise ConfigError(f"final_mean: {var!r} has no 'trial' dim")
 
     def per_run(a: np.ndarray) -> np.ndarray:
         a = np.asarray(a, np.float64)
@@ -250,8 +251,8 @@ def final_collision_rate(ds: xr.Dataset, last: int = 500) -> xr.DataArray:
             return np.where(n > 0, np.where(use, a, 0.0).sum(-1) / np.maximum(n, 1), np.nan)
 
     out = xr.apply_ufunc(per_run, x, input_core_dims=[["trial"]])
-    out.name = "final_collision_rate"
-    out.attrs = {"long_name": f"collision rate, last {last} trials"}
+    out.name = f"final_{var}"
+    out.attrs = {"long_name": f"{var}, mean of the last {last} trials"}
     return out
 
 
@@ -275,7 +276,7 @@ def metric_over_seeds(ds: xr.Dataset, metric: Metric) -> xr.DataArray:
     """
     _check_ds(ds)
     if "seed" not in ds.dims:
-        raise ConfigError("the dataset has no 'seed' dim (expected dcsjax.results.load output)")
+        raise ConfigError("the dataset has no 'seed' dim (one value per seed expected)")
     axes = grid_axes(ds)
     if callable(metric):
         da = metric(ds)
@@ -289,8 +290,6 @@ def metric_over_seeds(ds: xr.Dataset, metric: Metric) -> xr.DataArray:
             )
         if da.name is None:
             da = da.rename(getattr(metric, "__name__", "metric"))
-    elif metric == "final_collision_rate":
-        da = final_collision_rate(ds)
     elif metric in ("trials_to_criterion", "met_criterion"):
         ttc = _check_var(ds, "trials_to_criterion", kind="metric")
         if metric == "met_criterion":
@@ -685,7 +684,7 @@ def heatmap(
 
 def learning_curves(
     ds: xr.Dataset,
-    var: str = "collided",
+    var: str,
     window: int = 100,
     *,
     by: str | None = None,

@@ -63,16 +63,18 @@ class ReinforceParams:
     bound on ``|V_j|``), ``insert_interval`` (>= 1 steps between error-driven insertions).
     """
 
+    # [decision] the defaults are those of the paper's experiment (the Labmate controller,
+    # experiments.avoidance takes them from here): one place for them
     dcs: net.DCSParams
-    beta: Any = 0.05
-    beta_mu: Any = 2e-3
-    beta_sigma: Any = 2e-4
+    beta: Any = 0.02
+    beta_mu: Any = 1e-4
+    beta_sigma: Any = 1e-5
     gamma: Any = 0.9
     lambda_: Any = 1.0
     sigma_min: Any = 0.02
-    sigma_max: Any = 10.0
+    sigma_max: Any = 5.0
     value_bound: Any = 1e4
-    insert_interval: Any = 100.0
+    insert_interval: Any = 200.0
 
     _RANGES = {
         "beta": (0.0, None, False, False),
@@ -226,6 +228,27 @@ class ReinforceDCS:
             diverged=jnp.zeros((), bool),
             diverged_at=jnp.full((), -1, jnp.int32),
         )
+
+    def prior(self, free_reading, v0, sigma_v0, sigma_w0) -> AgentState:
+        """A fresh agent holding the paper's single initial rule (eq. 16): all sensors at the
+        free-space reading → drive forward at ``v0`` without turning, certainties
+        ``(σ_v⁰, σ_ω⁰)``, value 0. Traceable (the arguments may be traced scalars, e.g. a
+        sweep's ``v0``); the same rule as :func:`prior_rule` (its fuzzy form). The paper writes
+        "≈ 5000" but uses a 2 m sonar time-out: the center is the configured free-space
+        reading **[decision]**."""
+        st = net.init(self.config)
+        mu0 = jnp.zeros((self.action_dim,), jnp.float32).at[0].set(v0)
+        sigma0 = jnp.full((self.action_dim,), sigma_w0, jnp.float32).at[0].set(sigma_v0)
+        st = st.replace(
+            centers=st.centers.at[0].set(jnp.full((self.obs_dim,), free_reading)),
+            active=st.active.at[0].set(True),
+            outputs={
+                "mu": st.outputs["mu"].at[0].set(mu0),
+                "sigma": st.outputs["sigma"].at[0].set(sigma0),
+                "value": st.outputs["value"],
+            },
+        )
+        return self.init(state=st)
 
     # ---- forward --------------------------------------------------------------------------
 

@@ -12,7 +12,8 @@ A results directory written by the experiment programs holds
 * ``plots/`` — figures.
 
 :func:`load` turns the directory into an :class:`xarray.Dataset` with named dims (``seed``,
-``trial``, ``eval``, …) in one call.
+``trial``, ``eval``, …) in one call. (Which directories a sweep writes, and how its parts are
+merged, is the experiment's business: ``experiments.avoidance.load``.)
 """
 
 from __future__ import annotations
@@ -200,66 +201,14 @@ def pad_last_axis(a: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([a, pad], axis=-1)
 
 
-def _result_dirs(path) -> list[Path]:
-    """A results directory, a sweep directory holding ``part-I-of-N/`` parts, or a list."""
-    if isinstance(path, list | tuple):
-        return [d for p in path for d in _result_dirs(p)]
-    path = Path(path)
-    if not path.is_dir():
-        raise ResultsError(f"{path} is not a results directory")
-    if (path / "results.json").exists() or (path / "results.npz").exists():
-        return [path]
-    parts = sorted(path.glob("part-*-of-*"))
-    if not parts:
-        raise ResultsError(
-            f"{path} holds no results (no results.npz, no part-I-of-N/ directories); "
-            "did the run finish?"
-        )
-    return parts
-
-
-def _read_config(path: Path) -> dict:
-    cfg_file = path / "config.json"
-    if not cfg_file.exists():
-        return {}
-    return read_json_object(cfg_file, "a configuration")
-
-
-def load(path):
-    """Load results into an :class:`xarray.Dataset` (one call).
-
-    ``path`` is a results directory of ``experiments.avoidance`` — variables carry their dims,
-    e.g. ``collided(seed, trial)``, ``learned(seed)``, ``eval_speed(seed, eval)`` — or of
-    ``experiments.sweep``, whose variables get one leading dim per grid axis
-    (``learned(beta_mu, beta_sigma, seed)``, coordinates holding the grid values). A sweep split
-    into parts (``--part I/N`` or ``--distributed``) is merged: pass the sweep's ``--out``
-    (holding ``part-I-of-N/``) or a list of part directories; a missing or repeated grid point
-    is an error. ``ds.attrs`` hold the resolved config (JSON text under ``config``), the
-    package version, the code's git commit and the JAX version; a sweep adds ``grid_axes``.
-    """
+def to_dataset(arrays: dict, meta: dict, cfg: dict | None = None):
+    """An :class:`xarray.Dataset` from arrays and their description (``meta["dims"]``: the dims
+    of every variable; ``meta["coords"]``: which are coordinates; ``var_attrs``, ``attrs``);
+    ``cfg`` (a ``config.json``'s content) goes to ``ds.attrs`` (``config`` as JSON text, and
+    each provenance entry)."""
     import xarray as xr
 
-    dirs = _result_dirs(path)
-    loaded = []
-    for d in dirs:
-        arrays, meta = load_arrays(d / "results")
-        if not isinstance(meta.get("dims"), dict):
-            raise ResultsError(f"{d}/results.json has no 'dims' (not written by these programs?)")
-        for name in meta["dims"]:
-            if name not in arrays:
-                raise ResultsError(f"{d}/results.npz lacks variable {name!r}")
-        loaded.append((d, arrays, meta, _read_config(d)))
-    sweeps = [json.loads(m.get("attrs", {}).get("sweep", "null")) for _, _, m, _ in loaded]
-    if sweeps[0] is None:
-        if len(loaded) > 1:
-            raise ResultsError(f"{[str(d) for d in dirs]}: only sweep parts can be merged")
-        d, arrays, meta, cfg = loaded[0]
-        return _dataset(xr, arrays, meta["dims"], meta, cfg)
-    arrays, dims, meta, cfg = _merge_sweep(loaded, sweeps)
-    return _dataset(xr, arrays, dims, meta, cfg)
-
-
-def _dataset(xr, arrays, dims, meta, cfg):
+    dims = meta["dims"]
     data_vars, coords = {}, {}
     for name, d in dims.items():
         target = coords if name in meta.get("coords", []) else data_vars
@@ -274,54 +223,27 @@ def _dataset(xr, arrays, dims, meta, cfg):
     return ds
 
 
-def _merge_sweep(loaded, sweeps):
-    """Concatenate sweep parts along their grid points and unstack them into grid dims."""
-    first = sweeps[0]
-    cfg0 = loaded[0][3].get("config")
-    for (d, _, _, cfg), sw in zip(loaded, sweeps):
-        if sw is None or sw["axes"] != first["axes"] or sw["n_points"] != first["n_points"]:
-            raise ResultsError(f"{d} is not a part of the same sweep as {loaded[0][0]}")
-        if cfg.get("config") != cfg0:
-            raise ResultsError(f"{d} was run with a different configuration than {loaded[0][0]}")
-    points = np.concatenate([a["point"] for _, a, _, _ in loaded])
-    n_points = first["n_points"]
-    seen = np.bincount(points, minlength=n_points)
-    if (seen > 1).any():
-        raise ResultsError(f"grid points {np.flatnonzero(seen > 1).tolist()} appear twice")
-    if (seen == 0).any():
-        missing = np.flatnonzero(seen == 0).tolist()
-        parts = sorted({tuple(s["part"]) for s in sweeps})
-        raise ResultsError(
-            f"the sweep has {n_points} grid points but {len(missing)} are missing "
-            f"({missing[:10]}{' ...' if len(missing) > 10 else ''}); parts found: "
-            f"{', '.join(f'{i}/{n}' for i, n in parts)}"
-        )
-    order = np.argsort(points)
-    meta = loaded[0][2]
-    n_eval = max(a["eval"].size for _, a, _, _ in loaded)
-    axes = first["axes"]
-    shape = tuple(len(ax["values"]) for ax in axes)
-    arrays, dims = {}, {}
-    for name, d in meta["dims"].items():
-        if d[0] != "point" or name == "point":
-            continue
-        parts = [a[name] for _, a, _, _ in loaded]
-        if "eval" in d:
-            parts = [pad_last_axis(x, n_eval) for x in parts]
-        x = np.concatenate(parts, axis=0)[order]
-        arrays[name] = x.reshape(shape + x.shape[1:])
-        dims[name] = [ax["name"] for ax in axes] + list(d[1:])
-    for ax in axes:
-        arrays[ax["name"]] = np.asarray(ax["values"])
-        dims[ax["name"]] = [ax["name"]]
-    arrays["seed"] = loaded[0][1]["seed"]
-    arrays["trial"] = loaded[0][1]["trial"]
-    arrays["eval"] = np.arange(n_eval)
-    for c in ("seed", "trial", "eval"):
-        dims[c] = [c]
-    attrs = dict(meta.get("attrs", {}))
-    attrs["sweep"] = json.dumps(dict(first, part=[0, 1], points=list(range(n_points))))
-    attrs["parts"] = json.dumps([str(d) for d, _, _, _ in loaded])
-    attrs["grid_axes"] = json.dumps([ax["name"] for ax in axes])
-    coords = [ax["name"] for ax in axes] + ["seed", "trial", "eval"]
-    return arrays, dims, dict(meta, attrs=attrs, coords=coords), loaded[0][3]
+def read_results(path) -> tuple[dict, dict, dict]:
+    """``(arrays, meta, config)`` of a results directory (``results.npz`` + ``results.json``,
+    and ``config.json`` when present); every variable named in ``meta["dims"]`` must exist."""
+    d = Path(path)
+    if not d.is_dir():
+        raise ResultsError(f"{d} is not a results directory")
+    if not ((d / "results.json").exists() or (d / "results.npz").exists()):
+        raise ResultsError(f"{d} holds no results (no results.npz); did the run finish?")
+    arrays, meta = load_arrays(d / "results")
+    if not isinstance(meta.get("dims"), dict):
+        raise ResultsError(f"{d}/results.json has no 'dims' (not written by these programs?)")
+    for name in meta["dims"]:
+        if name not in arrays:
+            raise ResultsError(f"{d}/results.npz lacks variable {name!r}")
+    cfg_file = d / "config.json"
+    cfg = read_json_object(cfg_file, "a configuration") if cfg_file.exists() else {}
+    return arrays, meta, cfg
+
+
+def load(path):
+    """One results directory as an :class:`xarray.Dataset` (:func:`read_results`,
+    :func:`to_dataset`). Sweeps split into parts are merged by the experiment's loader,
+    ``experiments.avoidance.load``."""
+    return to_dataset(*read_results(path))

@@ -22,7 +22,6 @@ import argparse
 import json
 import platform
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -30,12 +29,10 @@ import numpy as np
 
 
 def run_batch(n_batch: int, trials: int, chunk_steps: int) -> dict:
-    from experiments import avoidance as A
+    from experiments.avoidance import driver, resolve_config
 
-    cfg = A.resolve_config(None, [], seeds=n_batch, trials=trials, chunk_steps=chunk_steps)
-    cfg["run"]["eval_steps"] = 0
-    with tempfile.TemporaryDirectory() as d:
-        run = A.train(cfg, Path(d), log=lambda m: None, job=A.single_job(cfg, Path(d), 1))
+    cfg = resolve_config(seeds=n_batch, trials=trials, chunk_steps=chunk_steps, eval_steps=0)
+    run = driver.run(cfg, driver.single_job(cfg, None, 1), log=lambda m: None)
     return {k: np.asarray(v) for k, v in run["carry"]["buffer"].items()}
 
 

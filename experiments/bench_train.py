@@ -29,8 +29,9 @@ it, each call continuing from the carry of the one before (the networks grow as 
   ``--trials`` small to keep it small), and the rest (``sim``, accumulators).
 * ``peak_rss_bytes``: ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` after the row: the peak
   of the *whole process* so far (monotone over the rows, and includes JAX itself).
-* NumPy: :func:`dcsjax.reference_numpy.numpy_training_loop` — the same work per step for one
-  seed in plain NumPy/Python loops (float64) — in the same process, with the same parameters;
+* NumPy: :func:`experiments.avoidance.reference.numpy_training_loop` — the same work per step
+  for one seed in plain NumPy/Python loops (float64) — in the same process, with the same
+  parameters;
   ``ratio_to_numpy`` = JAX agent-steps/s ÷ NumPy steps/s.
 
 **End to end** (``--end-to-end``): ``python -m experiments.avoidance --seeds 256 --trials 1000
@@ -109,7 +110,7 @@ class CompileLog(logging.Handler):
     def mark(self) -> int:
         return len(self.records)
 
-    def summary(self, start: int = 0, name: str = "_chunk") -> dict:
+    def summary(self, start: int = 0, name: str = "steps") -> dict:
         """Compilations and logged durations of the functions whose name contains ``name``
         among the records since ``start``."""
         out = {"compilations": 0, "trace_s": 0.0, "lower_s": 0.0, "compile_s": 0.0}
@@ -189,7 +190,7 @@ def make_config(n_seeds: int, n_steps: int, trials: int, sets=()):
 def machine_info(argv) -> dict:
     import jax
 
-    from experiments.avoidance import provenance
+    from experiments.avoidance.summary import provenance
 
     prov = provenance([])
     try:
@@ -227,7 +228,8 @@ def bench_jax(
 ) -> dict:
     """Time ``Program.chunk`` for ``n_seeds`` seeds (see the module docstring), split over
     ``devices`` local devices as ``train()`` splits them (``jax.shard_map``)."""
-    from experiments.avoidance import _chunk_keys, build_params, get_program, seed_keys, static_of
+    from experiments.avoidance import build_params, get_program, seed_keys, static_of
+    from experiments.avoidance.driver import chunk_keys
 
     cfg = make_config(n_seeds, n_steps, trials, sets)
     st = dataclasses.replace(static_of(cfg), n_devices=devices)
@@ -238,7 +240,7 @@ def bench_jax(
     def chunk(carry, i, p):
         return prog.chunk(
             carry,
-            _chunk_keys(skeys, i),
+            chunk_keys(skeys, i),
             p,
             "sim_train",
             n_steps=st.chunk_steps,
@@ -321,8 +323,8 @@ def bench_jax(
 
 
 def bench_numpy(n_steps: int, trials: int, sets=()) -> dict:
-    from dcsjax.reference_numpy import numpy_training_loop
     from experiments.avoidance import build_params, static_of
+    from experiments.avoidance.reference import numpy_training_loop
 
     cfg = make_config(1, max(10, n_steps), trials, sets)
     st = static_of(cfg)
@@ -400,16 +402,10 @@ def profile(
     import sim as simlib
     from dcsjax import network as net
     from dcsjax.reinforce import eligibilities
-    from experiments.avoidance import (
-        TRIAL_VARS,
-        _chunk_keys,
-        build_params,
-        get_program,
-        psi,
-        seed_keys,
-        static_of,
-        trial_record,
-    )
+    from experiments.avoidance import TRIAL_VARS, build_params, get_program, seed_keys, static_of
+    from experiments.avoidance.driver import chunk_keys
+    from experiments.avoidance.program import trial_record
+    from sim import psi
 
     cfg = make_config(batch, warm_steps, trials, sets)
     st = static_of(cfg)
@@ -420,7 +416,7 @@ def profile(
     carry = _block(
         prog.chunk(
             carry,
-            _chunk_keys(skeys, 0),
+            chunk_keys(skeys, 0),
             params,
             "sim_train",
             n_steps=warm_steps,
@@ -432,7 +428,7 @@ def profile(
     ctl, env = prog.ctl, prog.env
     p_agent, p_sim = params["agent"], params["sim_train"]
     # per-iteration keys, precomputed: [K, B, 3, 2] as the chunk derives them
-    base = _chunk_keys(skeys, 1)
+    base = chunk_keys(skeys, 1)
     all_keys = jax.jit(
         lambda b: jax.vmap(
             lambda t: jax.vmap(lambda kk: jax.random.split(jax.random.fold_in(kk, t), 3))(b)
@@ -474,7 +470,7 @@ def profile(
         return _per_step(ts, k_steps, batch)
 
     def full_step():
-        keys = _chunk_keys(skeys, 2)
+        keys = chunk_keys(skeys, 2)
 
         def f():
             return prog.chunk(
@@ -731,7 +727,7 @@ def parse_args(argv):
     if args.devices > 1:
         import jax
 
-        from experiments.avoidance import CPU_DEVICES_FLAG
+        from experiments.avoidance.cli import CPU_DEVICES_FLAG
 
         have = jax.local_device_count()
         if args.devices > have:

@@ -1,439 +1,28 @@
-"""Hyper-parameter sweeps of the avoidance experiment: a grid × seeds as ONE vmapped program.
+"""``python -m experiments.sweep``: a grid of traced hyper-parameters × seeds as one vmapped
+program (the library: :mod:`experiments.avoidance.sweep`).
 
     python -m experiments.sweep --grid reinforce.beta_mu=1e-3,3e-3,1e-2 \\
         --grid reinforce.beta_sigma=logspace:-4:-2:5 --seeds 64 --trials 5000 --out runs/lr
-
-Every grid point × seed is one *run*. The runs are flattened into one batch (run ``r = g·S +
-s`` for grid point ``g`` and seed ``s``); every leaf of the traced parameters gets that leading
-axis, so the whole grid compiles once and a new grid value never recompiles (DESIGN §2).
-**Common random numbers:** seed ``s`` uses the key ``fold_in(root, s)`` at every grid point,
-so grid points are compared on the same noise and the same start poses.
-
-Grid axes may be any *traced* value of the configuration: every ``reinforce.*`` and ``dcs.*``
-key, the eq. 16 prior (``controller.v0``, ``sigma_v0``, ``sigma_w0``), the simulator
-(``sim.sonar``, ``sim.noise``, ``sim.cone_width``, ``sim.v_max``, …), ``reward.collision`` and
-``criterion.*``. Keys that fix shapes or the compiled program (``controller.n_max``,
-``controller.kohonen``, ``run.*``) are refused: run one sweep per value.
-
-Grid specs: ``key=v1,v2,…`` (JSON values, or bare strings such as ``sonar=realistic,ideal``),
-``key=logspace:a:b:n`` (``n`` values ``10**a … 10**b``), ``key=linspace:a:b:n``.
-
-**Scale-out.**
-
-* *Local devices*: the run axis is split over all local devices with ``jax.shard_map`` (each
-  device runs its own slice; runs never communicate). On a CPU, try it with
-  ``XLA_FLAGS=--xla_force_host_platform_device_count=4``.
-* *Memory*: when the batch's estimated memory exceeds ``--max-memory`` the runs are split into
-  several programs of equal size, run one after the other (the program says so).
-* *A cluster's job array*: ``--part i/n`` runs the ``i``-th of ``n`` contiguous slices of the
-  grid points and writes ``OUT/part-i-of-n/``. ``dcsjax.results.load(OUT)`` merges the parts.
-* *Several hosts with* ``jax.distributed``: ``--distributed`` calls
-  ``jax.distributed.initialize`` (cluster auto-detection, or ``--coordinator``,
-  ``--num-processes``, ``--process-id``); process ``i`` of ``n`` then runs part ``i/n`` on its
-  own local devices and writes ``OUT/part-i-of-n/`` — the same merge.
 """
 
 from __future__ import annotations
 
-import argparse
-import copy
-import dataclasses
-import itertools
 import json
-import math
 import sys
-import time
-from pathlib import Path
-from typing import Any
 
-import numpy as np
-
-from experiments import avoidance as A
-from experiments.summarize_runs import markdown_table
-
-# [decision] keys that change shapes or the compiled program: not a grid axis
-STATIC_KEYS = {("controller", "n_max"), ("controller", "kohonen")} | {
-    ("run", k) for k in A.DEFAULTS["run"]
-}
-# [decision] the scan's working set (carry in, carry out, temporaries) is about three carries
-MEMORY_FACTOR = 3.0
-
-
-@dataclasses.dataclass(frozen=True)
-class Axis:
-    name: str  # the dim name in the results dataset (the bare key where unique)
-    section: str
-    key: str
-    values: tuple
-
-    @property
-    def dotted(self) -> str:
-        return f"{self.section}.{self.key}"
-
-
-def _num(text: str, spec: str) -> float:
-    from dcsjax.validation import ConfigError
-
-    try:
-        return float(text)
-    except ValueError:
-        raise ConfigError(f"--grid {spec!r}: {text!r} is not a number") from None
-
-
-def parse_axis(spec: str) -> Axis:
-    """``key=v1,v2`` | ``key=logspace:a:b:n`` | ``key=linspace:a:b:n`` → :class:`Axis`."""
-    from dcsjax.validation import ConfigError
-
-    if "=" not in spec:
-        raise ConfigError(f"--grid {spec!r}: expected key=values, e.g. beta_mu=1e-3,3e-3")
-    key, text = (t.strip() for t in spec.split("=", 1))
-    sec, k = A.resolve_key(key)  # "did you mean" on unknown keys
-    if (sec, k) in STATIC_KEYS:
-        raise ConfigError(
-            f"--grid {sec}.{k}: this key fixes array shapes or the compiled program and cannot "
-            "be a grid axis; run one sweep per value"
-        )
-    if text.startswith(("logspace:", "linspace:")):
-        parts = text.split(":")
-        if len(parts) != 4:
-            raise ConfigError(f"--grid {spec!r}: expected {parts[0]}:start:stop:count")
-        a, b = _num(parts[1], spec), _num(parts[2], spec)
-        n = _num(parts[3], spec)
-        if n != int(n) or not 1 <= n <= 10_000:
-            raise ConfigError(f"--grid {spec!r}: count must be an integer in [1, 10000]")
-        f = np.logspace if parts[0] == "logspace" else np.linspace
-        values = tuple(float(f"{v:.6g}") for v in f(a, b, int(n)))
-    else:
-        values = tuple(A._parse_value(v.strip()) for v in text.split(",") if v.strip())
-    if not values:
-        raise ConfigError(f"--grid {spec!r}: no values")
-    if len(set(map(json.dumps, values))) != len(values):
-        raise ConfigError(f"--grid {spec!r}: repeated values")
-    return Axis(name=k, section=sec, key=k, values=values)
-
-
-def parse_grid(specs: list[str]) -> list[Axis]:
-    from dcsjax.validation import ConfigError
-
-    if not specs:
-        raise ConfigError("--grid is required (at least one axis, e.g. --grid beta_mu=1e-3,1e-2)")
-    axes = [parse_axis(s) for s in specs]
-    dotted = [a.dotted for a in axes]
-    for d in dotted:
-        if dotted.count(d) > 1:
-            raise ConfigError(f"--grid {d} is given twice")
-    names = [a.name for a in axes]
-    # [decision] dims are named by the bare key; by section.key only where bare keys collide
-    return [dataclasses.replace(a, name=a.dotted) if names.count(a.name) > 1 else a for a in axes]
-
-
-def grid_configs(base: dict, axes: list[Axis]) -> list[dict]:
-    """One validated configuration per grid point (C order: the last axis varies fastest)."""
-    from dcsjax.validation import ConfigError
-
-    out = []
-    for values in itertools.product(*(a.values for a in axes)):
-        cfg = copy.deepcopy(base)
-        for a, v in zip(axes, values):
-            cfg[a.section][a.key] = v
-        try:
-            A.validate_config(cfg)
-        except ConfigError as e:
-            point = ", ".join(f"{a.name}={v}" for a, v in zip(axes, values))
-            raise ConfigError(f"grid point {point}: {e}") from None
-        out.append(cfg)
-    return out
-
-
-def stack_params(cfgs: list[dict], n_seeds: int):
-    """Traced parameters of every grid point, each repeated for the seeds: leaves ``[G·S, …]``."""
-    import jax
-    import jax.numpy as jnp
-
-    from dcsjax.batching import stack
-
-    points = stack([A.build_params(c) for c in cfgs])
-    return jax.tree.map(lambda x: jnp.repeat(x, n_seeds, axis=0), points)
-
-
-def bytes_per_run(st: A.Static, params_one) -> int:
-    """Bytes of one run's loop state (from shapes only; nothing is computed)."""
-    import jax
-
-    prog = A.get_program(dataclasses.replace(st, n_seeds=1, batched=False, n_devices=1))
-    shapes = jax.eval_shape(prog._init, A.seed_keys(0, 1), params_one)
-    return int(sum(np.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(shapes)))
-
-
-def memory_budget(max_memory_gb: float | None) -> int:
-    """[decision] default budget: half of the smallest local device's memory limit (GPU), or
-    half of the machine's physical memory (CPU)."""
-    import jax
-
-    if max_memory_gb is not None:
-        return int(max_memory_gb * 2**30)
-    limits = []
-    for d in jax.local_devices():
-        try:
-            stats = d.memory_stats() or {}
-        except Exception:
-            stats = {}
-        if "bytes_limit" in stats:
-            limits.append(stats["bytes_limit"] * jax.local_device_count())
-    if limits:
-        return int(0.5 * min(limits))
-    import os
-
-    return int(0.5 * os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-
-
-@dataclasses.dataclass
-class Plan:
-    axes: list[Axis]
-    cfgs: list[dict]  # every grid point of the whole sweep
-    points: list[int]  # the grid points this process runs (its part)
-    part: tuple[int, int]
-    n_seeds: int
-    n_devices: int
-    n_programs: int
-    runs_per_program: int
-    bytes_per_run: int
-    budget: int
-
-    @property
-    def n_runs(self) -> int:
-        return len(self.points) * self.n_seeds
-
-    def describe(self) -> str:
-        shape = " x ".join(f"{a.name}[{len(a.values)}]" for a in self.axes)
-        i, n = self.part
-        lines = [
-            f"grid {shape} = {len(self.cfgs)} points"
-            + (f"; part {i}/{n}: points {self.points[0]}..{self.points[-1]}" if n > 1 else "")
-            + f"; {self.n_seeds} seeds each -> {self.n_runs} runs",
-            f"{self.n_runs} runs in {self.n_programs} program(s) of {self.runs_per_program} "
-            f"runs on {self.n_devices} device(s); about {self.bytes_per_run / 1e6:.2f} MB per "
-            f"run, budget {self.budget / 2**30:.1f} GiB",
-        ]
-        if self.n_programs > 1:
-            lines.append(
-                f"note: the batch does not fit the memory budget (--max-memory), so it is split "
-                f"into {self.n_programs} programs run one after the other"
-            )
-        return "\n".join(lines)
-
-
-def make_plan(
-    base: dict,
-    axes: list[Axis],
-    part: tuple[int, int] = (0, 1),
-    max_memory_gb: float | None = None,
-    n_devices: int | None = None,
-) -> Plan:
-    """Validate every grid point and size the programs — before anything is compiled."""
-    from dcsjax.validation import ConfigError
-
-    cfgs = grid_configs(base, axes)
-    i, n = part
-    if not (1 <= n <= len(cfgs) and 0 <= i < n):
-        raise ConfigError(
-            f"--part {i}/{n}: need 0 <= i < n and n <= the number of grid points ({len(cfgs)})"
-        )
-    bounds = np.linspace(0, len(cfgs), n + 1).round().astype(int)
-    points = list(range(bounds[i], bounds[i + 1]))
-    s = base["run"]["seeds"]
-    n_dev = max(1, min(n_devices or A.local_devices(), len(points) * s))
-    st = A.static_of(base)
-    per_run = bytes_per_run(st, A.build_params(cfgs[0]))
-    budget = memory_budget(max_memory_gb)
-    n_runs = len(points) * s
-    need = MEMORY_FACTOR * per_run * n_runs
-    n_prog = max(1, math.ceil(need / budget))
-    per_prog = math.ceil(n_runs / n_prog)
-    per_prog = math.ceil(per_prog / n_dev) * n_dev  # a multiple of the device count
-    n_prog = math.ceil(n_runs / per_prog)
-    return Plan(axes, cfgs, points, part, s, n_dev, n_prog, per_prog, per_run, budget)
-
-
-def jobs(plan: Plan, out: Path) -> list[A.Job]:
-    """The programs of this part: equal batch sizes (the last padded), so one compilation."""
-    import jax
-
-    base = plan.cfgs[plan.points[0]]
-    params = stack_params([plan.cfgs[g] for g in plan.points], plan.n_seeds)
-    keys1 = np.asarray(A.seed_keys(base["run"]["root_seed"], plan.n_seeds))
-    skeys = np.tile(keys1, (len(plan.points), 1))  # common random numbers: seed s, same key
-    st = dataclasses.replace(
-        A.static_of(base), n_seeds=plan.runs_per_program, batched=True, n_devices=plan.n_devices
-    )
-    out_jobs = []
-    for k in range(plan.n_programs):
-        lo, hi = k * plan.runs_per_program, min((k + 1) * plan.runs_per_program, plan.n_runs)
-        n_real = hi - lo
-        p = A.pad_runs(
-            jax.tree.map(lambda x, a=lo, b=hi: x[a:b], params), plan.runs_per_program - n_real
-        )
-        keys = A.pad_runs(jax.numpy.asarray(skeys[lo:hi]), plan.runs_per_program - n_real)
-        label = f"[program {k + 1}/{plan.n_programs}]" if plan.n_programs > 1 else ""
-        name = "checkpoint" if plan.n_programs == 1 else f"checkpoint-{k}"
-        out_jobs.append(A.Job(st, p, keys, n_real, out / name, label))
-    return out_jobs
-
-
-def sweep_record(plan: Plan) -> dict:
-    """What identifies the sweep (saved in config.json; a resume must match it)."""
-    return {
-        "axes": [{"name": a.name, "key": a.dotted, "values": list(a.values)} for a in plan.axes],
-        "n_points": len(plan.cfgs),
-        "part": list(plan.part),
-        "points": plan.points,
-    }
-
-
-def combine(base: dict, plan: Plan, runs: list[dict]) -> tuple[dict, dict]:
-    """The arrays of this part: per-run variables reshaped to ``(point, seed, …)``."""
-    from dcsjax.results import pad_last_axis
-
-    per_prog = []
-    for run in runs:
-        n_real = run["carry"]["trial"].shape[0]
-        cfg1 = copy.deepcopy(base)
-        cfg1["run"]["seeds"] = n_real
-        arrays, meta, _ = A.summarize(cfg1, run)
-        per_prog.append((arrays, meta))
-    meta = per_prog[0][1]
-    n_eval = max(a["eval"].size for a, _ in per_prog)
-    arrays: dict[str, np.ndarray] = {}
-    dims: dict[str, list[str]] = {}
-    P, S = len(plan.points), plan.n_seeds
-    for name, d in meta["dims"].items():
-        if name in ("seed", "trial", "eval"):
-            continue
-        parts = [a[name] for a, _ in per_prog]
-        if "eval" in d:
-            parts = [pad_last_axis(x, n_eval) for x in parts]
-        x = np.concatenate(parts, axis=0)
-        arrays[name] = x.reshape((P, S) + x.shape[1:])
-        dims[name] = ["point"] + d
-    arrays["point"] = np.asarray(plan.points, np.int64)
-    arrays["seed"] = np.arange(S)
-    arrays["trial"] = np.arange(base["run"]["trials"])
-    arrays["eval"] = np.arange(n_eval)
-    for c in ("point", "seed", "trial", "eval"):
-        dims[c] = [c]
-    meta = dict(meta, dims=dims, coords=["point", "seed", "trial", "eval"])
-    return arrays, meta
-
-
-def point_summary(plan: Plan, arrays: dict) -> list[dict]:
-    from dcsjax.stats import wilson_interval
-
-    rows = []
-    for j, g in enumerate(plan.points):
-        values = plan.cfgs[g]
-        row: dict[str, Any] = {a.name: values[a.section][a.key] for a in plan.axes}
-        learned = arrays["learned"][j].astype(bool)
-        ttc = arrays["trials_to_criterion"][j]
-        div = arrays["diverged"][j].astype(bool)
-        coll = arrays["collided"][j][:, -min(500, arrays["collided"].shape[-1]) :]
-        n = learned.size
-        row.update(
-            {
-                "point": g,
-                "seeds": n,
-                "fraction_learned": float(learned.mean()),
-                "fraction_learned_wilson95": list(wilson_interval(int(learned.sum()), n)),
-                "fraction_ever_met": float((ttc >= 0).mean()),
-                "median_trials_to_criterion": (
-                    float(np.median(ttc[ttc >= 0])) if (ttc >= 0).any() else None
-                ),
-                "fraction_diverged": float(div.mean()),
-                "final_collision_rate_median": float(np.nanmedian(np.nanmean(coll, axis=1))),
-                "final_units_median": float(np.median(arrays["final_units"][j])),
-            }
-        )
-        rows.append(row)
-    return rows
-
-
-def table(rows: list[dict], axes: list[Axis]) -> str:
-    head = [a.name for a in axes] + [
-        "learned [95% CI]",
-        "ever met",
-        "median ttc",
-        "diverged",
-        "final coll.",
-    ]
-    body = []
-    for r in rows:
-        lo, hi = r["fraction_learned_wilson95"]
-        ttc = r["median_trials_to_criterion"]
-        cells = [f"{r[a.name]:g}" if isinstance(r[a.name], float) else str(r[a.name]) for a in axes]
-        cells += [
-            f"{r['fraction_learned']:.2f} [{lo:.2f}, {hi:.2f}]",
-            f"{r['fraction_ever_met']:.2f}",
-            "-" if ttc is None else f"{ttc:.0f}",
-            f"{r['fraction_diverged']:.2f}",
-            f"{r['final_collision_rate_median']:.2f}",
-        ]
-        body.append(cells)
-    return markdown_table(head, body)
-
-
-def write_plots(out: Path, ds, axes: list[Axis], log=print) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from dcsjax import plots
-
-    pdir = out / "plots"
-    pdir.mkdir(exist_ok=True)
-    for a in axes:
-        if len(a.values) < 2:
-            continue
-        fig, axs = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
-        by = next((b.name for b in axes if b is not a and len(b.values) <= 8), None)
-        plots.sensitivity(ds, a.name, "met_criterion", by=by, ax=axs[0])
-        plots.sensitivity(ds, a.name, "final_collision_rate", by=by, ax=axs[1])
-        fig.savefig(pdir / f"sensitivity_{a.name}.png", dpi=110)
-        plt.close(fig)
-    big = [a for a in axes if len(a.values) >= 2]
-    if len(big) >= 2:
-        fig, ax = plt.subplots(figsize=(6, 5), layout="constrained")
-        plots.heatmap(ds, big[0].name, big[1].name, "met_criterion", ax=ax)
-        fig.savefig(pdir / f"heatmap_{big[0].name}_{big[1].name}.png", dpi=110)
-        plt.close(fig)
-    first = big[0] if big else axes[0]
-    if len(first.values) <= 8:
-        fig, ax = plt.subplots(figsize=(7, 4), layout="constrained")
-        where = {b.name: b.values[0] for b in axes if b is not first}
-        plots.learning_curves(ds, "collided", by=first.name, where=where or None, ax=ax)
-        fig.savefig(pdir / f"learning_curves_{first.name}.png", dpi=110)
-        plt.close(fig)
-        fig, ax = plt.subplots(figsize=(7, 4), layout="constrained")
-        plots.distribution(ds, "trials_to_criterion", by=first.name, where=where or None, ax=ax)
-        fig.savefig(pdir / f"trials_to_criterion_{first.name}.png", dpi=110)
-        plt.close(fig)
-    log(f"plots written to {pdir}/")
-
-
-# ---------------------------------------------------------------------------------------------
-# Command line
-# ---------------------------------------------------------------------------------------------
+from dcsjax.validation import ConfigError, check_int, check_real
+from experiments.avoidance.cli import add_config_args, config_from_args, parser, run_cli
+from experiments.avoidance.sweep import make_plan, parse_grid, run_sweep, sweep_record
 
 
 def parse_args(argv):
-    ap = argparse.ArgumentParser(
-        prog="python -m experiments.sweep",
-        description=(
-            "Sweep a grid of traced hyper-parameters of the avoidance experiment: every grid "
-            "point x seed in one vmapped program, sharded over the local devices. Options as "
-            "in experiments.avoidance, plus --grid."
-        ),
+    ap = parser(
+        "python -m experiments.sweep",
+        "Sweep a grid of traced hyper-parameters of the avoidance experiment: every grid point "
+        "x seed in one vmapped program, sharded over the local devices. Options as in "
+        "experiments.avoidance, plus --grid (any traced key listed below).",
     )
-    A.add_config_args(ap)
+    add_config_args(ap)
     ap.add_argument(
         "--grid",
         action="append",
@@ -471,8 +60,6 @@ def parse_args(argv):
 
 
 def _part(args) -> tuple[int, int]:
-    from dcsjax.validation import ConfigError
-
     if args.part is None:
         return (0, 1)
     try:
@@ -484,13 +71,10 @@ def _part(args) -> tuple[int, int]:
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    return A.run_cli(_main, parse_args(argv), argv)
+    return run_cli(_main, parse_args(argv), argv)
 
 
 def _main(args, argv) -> int:
-    from dcsjax import results as R
-    from dcsjax.validation import ConfigError, check_int, check_real
-
     if args.devices is not None:
         check_int("--devices", args.devices, lo=1, hi=1_000_000)
     if args.max_memory is not None:
@@ -512,9 +96,8 @@ def _main(args, argv) -> int:
         }
         jax.distributed.initialize(**kw)
         part = (jax.process_index(), jax.process_count())
-    base = A.config_from_args(args)
-    axes = parse_grid(args.grid)
-    plan = make_plan(base, axes, part, args.max_memory, args.devices)
+    base = config_from_args(args)
+    plan = make_plan(base, parse_grid(args.grid), part, args.max_memory, args.devices)
     if args.print_config:
         print(json.dumps({"config": base, "sweep": sweep_record(plan)}, indent=1))
         return 0
@@ -523,51 +106,17 @@ def _main(args, argv) -> int:
         return 0
     if args.out is None:
         raise ConfigError("--out is required")
-    out = args.out if part[1] == 1 else args.out / f"part-{part[0]}-of-{part[1]}"
-    record = sweep_record(plan)
-    out = A.prepare_out(out, args.resume, args.overwrite, {"config": base, "sweep": record})
-    prov = A.provenance(argv)
-    prov["command"] = " ".join(["python -m experiments.sweep", *argv])
-    if not args.resume:
-        R.atomic_write_text(
-            out / "config.json",
-            json.dumps({"config": base, "sweep": record, "provenance": prov}, indent=1),
-        )
-    check = {"config": base, "sweep": record}
-    t0 = time.perf_counter()
-    runs = []
-    for job in jobs(plan, out):
-        runs.append(
-            A.train(
-                base,
-                out,
-                resume=args.resume,
-                log=lambda m: print(m, flush=True),
-                job=job,
-                check_cfg=check,
-            )
-        )
-    wall = time.perf_counter() - t0
-    arrays, meta = combine(base, plan, runs)
-    meta["attrs"].update({k: (v if isinstance(v, str) else json.dumps(v)) for k, v in prov.items()})
-    meta["attrs"]["sweep"] = json.dumps(record)
-    meta["attrs"]["grid_axes"] = json.dumps([a.name for a in plan.axes])
-    R.save_arrays(out / "results", arrays, meta)
-    rows = point_summary(plan, arrays)
-    summary = {
-        "grid": record,
-        "seeds": plan.n_seeds,
-        "runs": plan.n_runs,
-        "programs": plan.n_programs,
-        "devices": plan.n_devices,
-        "wall_seconds": wall,
-        "points": rows,
-    }
-    R.atomic_write_text(out / "summary.json", json.dumps(summary, indent=1))
-    print(table(rows, plan.axes))
-    print(f"{plan.n_runs} runs in {wall:.1f} s; results in {out}/", flush=True)
-    if not args.no_plots and part[1] == 1:
-        write_plots(out, R.load(out), plan.axes, log=lambda m: print(m, flush=True))
+    run_sweep(
+        base,
+        plan,
+        args.out,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        plots=not args.no_plots,
+        log=lambda m: print(m, flush=True),
+        argv=argv,
+        handle_sigint=True,
+    )
     return 0
 
 

@@ -7,13 +7,21 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import sim
 from dcsjax import results as R
 from dcsjax.validation import ConfigError
 from experiments import avoidance as A
+from experiments.avoidance import driver
+from experiments.avoidance.cli import main
 
 # One small static configuration shared by the tests below (compiled once).
 SMALL = ["--seeds", "2", "--trials", "6", "--chunk-steps", "60", "--eval-steps", "40"]
 SMALL_SET = ["controller.n_max=12"]
+
+
+def run(cfg, out, **kw):
+    """The host driver on the job of ``cfg`` (checkpoints in ``out``): the run's arrays."""
+    return driver.run(cfg, driver.single_job(cfg, out), log=lambda m: None, **kw)
 
 
 def small_cfg(**over):
@@ -41,6 +49,8 @@ def test_config_layers_and_paper_symbols(tmp_path):
         (["sigma_min=0"], r"ReinforceParams\.sigma_min = 0\.0 is out of range: must be > 0"),
         (["lambda_=2"], r"ReinforceParams\.lambda_"),
         (["n_max=0"], r"controller\.n_max = 0 is out of range"),
+        (["dcs.n_max=5"], r"unknown config key 'dcs.n_max'; did you mean 'controller.n_max'\?"),
+        (["reward.collision=5"], r"SimParams\.reward_collision = 5\.0 is out of range"),
         (["d=0"], r"DCSParams\.d = 0\.0 is out of range"),
         (["beta_muu=1"], r"unknown config key 'beta_muu'; did you mean 'beta_mu'\?"),
         (["reinforce.gama=1"], r"did you mean 'reinforce.gamma'"),
@@ -59,20 +69,20 @@ def test_cli_error_is_one_line_and_nothing_is_lost(tmp_path, capsys):
     out = tmp_path / "run"
     out.mkdir()
     (out / "results.npz").write_bytes(b"precious")
-    assert A.main(["--out", str(out), "--set", "gamma=2"]) == 2
+    assert main(["--out", str(out), "--set", "gamma=2"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ReinforceParams.gamma") and "Traceback" not in err
-    assert A.main(["--out", str(out)]) == 2
+    assert main(["--out", str(out)]) == 2
     assert "exists and is not empty" in capsys.readouterr().err
     assert (out / "results.npz").read_bytes() == b"precious"
-    assert A.main(["--out", str(tmp_path / "none"), "--resume"]) == 2
+    assert main(["--out", str(tmp_path / "none"), "--resume"]) == 2
     assert "no checkpoint" in capsys.readouterr().err
-    assert A.main(["--world", str(tmp_path / "missing.json"), "--out", str(tmp_path / "w")]) == 2
+    assert main(["--world", str(tmp_path / "missing.json"), "--out", str(tmp_path / "w")]) == 2
 
 
 def test_help_lists_every_option(capsys):
     with pytest.raises(SystemExit):
-        A.main(["--help"])
+        main(["--help"])
     text = capsys.readouterr().out
     for opt in [
         "--seeds",
@@ -98,10 +108,10 @@ def test_psi_matches_eqs_17_18():
     p = A.build_params(small_cfg())["sim_train"]
     s = jnp.array([0.2, 2.0, 1.1, 0.65, 0.3, 0.3, 0.3, 0.3])
     phi = np.sqrt((np.array([0.2, 2.0, 1.1, 0.65]) - 0.2) / 1.8)
-    assert float(A.psi(s, p)) == pytest.approx(phi.mean(), rel=1e-6)
+    assert float(sim.psi(s, p)) == pytest.approx(phi.mean(), rel=1e-6)
     # Only the four front sonars count.
     s2 = s.at[4:].set(2.0)
-    assert float(A.psi(s2, p)) == pytest.approx(float(A.psi(s, p)))
+    assert float(sim.psi(s2, p)) == pytest.approx(float(sim.psi(s, p)))
 
 
 # ---- the learned criterion -------------------------------------------------------------------
@@ -132,16 +142,16 @@ def test_resume_is_bit_identical(tmp_path):
     b = tmp_path / "b"
     for d in (a, b):
         d.mkdir()
-    full = A.train(cfg, a, log=lambda m: None)
+    full = run(cfg, a)
     with pytest.raises(A.Stop):
-        A.train(cfg, b, log=lambda m: None, stop_after_chunks=1)  # "killed" after one chunk
-    resumed = A.train(cfg, b, resume=True, log=lambda m: None)
+        run(cfg, b, stop_after_chunks=1)  # "killed" after one chunk
+    resumed = run(cfg, b, resume=True)
     assert len(full["evals"]) >= 2
     assert full["evals"] == resumed["evals"]
     for x, y in zip(jax.tree.leaves(full["carry"]), jax.tree.leaves(resumed["carry"])):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     # Resuming a finished run changes nothing (e.g. killed after the last checkpoint).
-    again = A.train(cfg, a, resume=True, log=lambda m: None)
+    again = run(cfg, a, resume=True)
     assert again["evals"] == full["evals"]
     for x, y in zip(jax.tree.leaves(full["carry"]), jax.tree.leaves(again["carry"])):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
@@ -152,17 +162,17 @@ def test_resume_is_bit_identical(tmp_path):
     ck = b / "checkpoint.npz"
     ck.write_bytes(ck.read_bytes()[:-10])
     with pytest.raises(R.ResultsError, match="integrity"):
-        A.train(cfg, b, resume=True, log=lambda m: None)
+        run(cfg, b, resume=True)
 
 
 def test_training_records_do_not_depend_on_the_chunk_size(tmp_path):
     """Each step's key folds in the run's own step count, so chunks of 60 and of 45 steps
     train the same runs: every per-trial record is bit-identical (evaluations happen after
     each chunk, so their schedule does depend on the chunk size)."""
-    a = A.train(small_cfg(), tmp_path, log=lambda m: None)
+    a = run(small_cfg(), tmp_path)
     cfg = small_cfg()
     cfg["run"]["chunk_steps"] = 45
-    b = A.train(cfg, tmp_path, log=lambda m: None)
+    b = run(cfg, tmp_path)
     assert len(a["evals"]) != len(b["evals"])  # really different chunkings
     for k in A.TRIAL_VARS:
         np.testing.assert_array_equal(a["carry"]["buffer"][k], b["carry"]["buffer"][k])
@@ -174,8 +184,8 @@ def test_training_records_do_not_depend_on_the_chunk_size(tmp_path):
 @pytest.mark.slow
 def test_command_writes_a_loadable_dataset(tmp_path, capsys):
     out = tmp_path / "run"
-    assert A.main([*SMALL, "--set", SMALL_SET[0], "--out", str(out)]) == 0
-    ds = R.load(out)
+    assert main([*SMALL, "--set", SMALL_SET[0], "--out", str(out)]) == 0
+    ds = A.load(out)
     assert dict(ds.sizes) == {"seed": 2, "trial": 6, "eval": ds.sizes["eval"]}
     for v in ["collided", "steps", "reinforcement", "td_error", "units", "distance", "speed"]:
         assert ds[v].dims == ("seed", "trial")
@@ -207,7 +217,7 @@ def test_command_writes_a_loadable_dataset(tmp_path, capsys):
     # A truncated results file is refused with a message.
     (out / "results.npz").write_bytes((out / "results.npz").read_bytes()[:100])
     with pytest.raises(R.ResultsError, match="integrity"):
-        R.load(out)
+        A.load(out)
 
 
 def test_cpu_devices_option_splits_the_runs_and_refuses_conflicts(tmp_path):
@@ -241,3 +251,77 @@ def test_cpu_devices_option_splits_the_runs_and_refuses_conflicts(tmp_path):
         r = cli(*args, "--out", str(tmp_path / "bad"), flags=flags)
         assert r.returncode == 2 and msg in r.stderr and len(r.stderr.splitlines()) == 1
         assert not (tmp_path / "bad").exists()
+
+
+# ---- the environment's reward (eqs. 17-18, r_final) -------------------------------------------
+
+
+def test_the_reward_is_the_environments_with_traced_weights():
+    p = A.build_params(small_cfg(**{"reward.collision": -50.0}))["sim_train"]
+    prev = jnp.array([2.0, 2.0, 2.0, 2.0, 1.0, 1.0, 1.0, 1.0])
+    now = jnp.array([0.2, 2.0, 1.1, 0.65, 0.3, 0.3, 0.3, 0.3])
+    phi = np.sqrt((np.array([0.2, 2.0, 1.1, 0.65]) - 0.2) / 1.8)
+    assert float(sim.reinforcement(prev, now, False, p)) == pytest.approx(phi.mean() - 1.0, 1e-6)
+    assert float(sim.reinforcement(prev, now, True, p)) == -50.0  # r_final from the config
+    # the weights c_i of eq. 18 are traced: a rear sonar may count, without recompiling
+    f = jax.jit(sim.reinforcement)
+    f(prev, now, False, p)
+    w = p.replace(psi_weights=p.psi_weights.at[4].set(1.0))
+    want = (phi.sum() + np.sqrt(0.1 / 1.8)) / 5 - (4.0 + np.sqrt(0.8 / 1.8)) / 5
+    assert float(f(prev, now, False, w)) == pytest.approx(want, rel=1e-6)
+    assert f._cache_size() == 1
+    # the simulator's own step returns the same reward (its default hook)
+    env = sim.LabmateEnv(sim.SimConfig(max_segments=p.world.walls.shape[0]))
+    _, s = env.reset(jax.random.PRNGKey(0), p)
+    _, s2, r, _, info = env.step(jax.random.PRNGKey(1), s, jnp.array([0.3, 0.0]), p)
+    expect = sim.reinforcement(s.readings, info["terminal_obs"], info["collision"], p)
+    assert float(r) == float(expect)
+
+
+# ---- training from Python ---------------------------------------------------------------------
+
+
+def test_train_from_python_equals_the_command_and_counts_agree(tmp_path, capsys):
+    """``train(config)`` returns the dataset in memory, equal to what the command writes; the
+    progress line counts what the summary counts."""
+    lines = []
+    ds, agents = A.train(small_cfg(), log=lines.append, return_agents=True)
+    assert not list(tmp_path.iterdir())  # nothing on disk
+    out = tmp_path / "cli"
+    assert main([*SMALL, "--set", SMALL_SET[0], "--no-plots", "--out", str(out)]) == 0
+    capsys.readouterr()
+    disk = A.load(out)
+    for v in disk.data_vars:
+        np.testing.assert_array_equal(ds[v].values, disk[v].values)
+    summary = json.loads((out / "summary.json").read_text())
+    last = [ln for ln in lines if "met the criterion" in ln][-1]
+    now = round(summary["fraction_learned"] * 2)
+    ever = round(summary["fraction_ever_met_criterion"] * 2)
+    assert f"at the last evaluation {now}, ever {ever} of 2" in last
+    # the trained agents: from memory and from the directory, the same controllers
+    one = A.load_agent(out, 1)
+    for x, y in zip(jax.tree.leaves(one), jax.tree.leaves(jax.tree.map(lambda a: a[1], agents))):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    ev_mem = A.evaluate(agents, small_cfg(), steps=30)
+    ev_dir = A.evaluate(out, steps=30)
+    for v in ev_mem.data_vars:
+        np.testing.assert_array_equal(ev_mem[v].values, ev_dir[v].values)
+    with pytest.raises(ConfigError, match="seed 5 is out of range"):
+        A.load_agent(out, 5)
+
+
+def test_a_results_directory_has_one_writer(tmp_path):
+    """While one process holds a results directory, another is refused (no interleaving),
+    even with --overwrite or --resume; nothing of the first is removed."""
+    from experiments.avoidance.outdir import claim
+
+    out = tmp_path / "run"
+    with claim(out, False, False, {}) as d:
+        (d / "results.npz").write_bytes(b"first")
+        for resume, overwrite in [(False, True), (True, False)]:
+            with pytest.raises(FileExistsError, match="being written by another process"):
+                with claim(out, resume, overwrite, {}):
+                    pass
+        assert (d / "results.npz").read_bytes() == b"first"
+    with claim(out, False, True, {}):  # released: --overwrite works again
+        assert not (out / "results.npz").exists()

@@ -17,10 +17,10 @@ def test_compile_log_counts_compiles_and_not_new_values():
     """The counter the benchmark relies on: one compile for a new function, none for a new
     value of a traced argument, one for a new shape."""
 
-    def _chunk(x, a):  # the name the counter looks for
+    def steps(x, a):  # the name the counter looks for
         return x * a
 
-    f = jax.jit(_chunk)
+    f = jax.jit(steps)
     with B.compile_logging() as log:
         m = log.mark()
         f(jnp.ones(3), jnp.float32(2.0)).block_until_ready()

@@ -120,13 +120,13 @@ def test_metric_over_seeds_dims_and_censoring(ds):
     assert plots.grid_axes(make_single()) == []
 
 
-def test_final_collision_rate_uses_each_runs_last_reached_trials():
+def test_final_mean_uses_each_runs_last_reached_trials():
     c = np.array([[1, 0, 1, 1, np.nan, np.nan], [0, 0, 0, 0, 1, 1], [np.nan] * 6], np.float32)
     ds = xr.Dataset({"collided": (("seed", "trial"), c)})
-    r = plots.final_collision_rate(ds, last=2).values
+    r = plots.final_mean(ds, "collided", last=2).values
     np.testing.assert_allclose(r[:2], [1.0, 1.0])  # seed 0: trials 2,3; seed 1: trials 4,5
     assert np.isnan(r[2])
-    np.testing.assert_allclose(plots.final_collision_rate(ds, last=100).values[:2], [0.75, 1 / 3])
+    np.testing.assert_allclose(plots.final_mean(ds, "collided", last=100).values[:2], [0.75, 1 / 3])
 
 
 def test_bootstrap_ci_is_seeded_and_handles_censoring():
@@ -288,15 +288,15 @@ def test_learning_curves_median_of_moving_average(ds):
 
 
 def test_learning_curves_pooling_and_limits(ds):
-    ax = plots.learning_curves(ds, by="beta_sigma", q=(0.1, 0.5, 0.9))
+    ax = plots.learning_curves(ds, "collided", by="beta_sigma", q=(0.1, 0.5, 0.9))
     assert [ln.get_label() for ln in _series(ax, "quantile")] == [
         f"beta_sigma={v:g} (n={BETA_MU.size * N_SEED})" for v in BETA_SIGMA
     ]
     with pytest.raises(ConfigError, match="12 groups .* exceed max_lines=8"):
-        plots.learning_curves(ds)  # 4 x 3 grid points
-    assert len(_series(plots.learning_curves(ds, max_lines=12), "quantile")) == 12
+        plots.learning_curves(ds, "collided")  # 4 x 3 grid points
+    assert len(_series(plots.learning_curves(ds, "collided", max_lines=12), "quantile")) == 12
     with pytest.raises(ConfigError, match=r"beta_sigma = 0.25 is not on the grid"):
-        plots.learning_curves(ds, where={"beta_sigma": 0.25})
+        plots.learning_curves(ds, "collided", where={"beta_sigma": 0.25})
     single = plots.learning_curves(make_single())
     assert [ln.get_label() for ln in _series(single, "quantile")] == ["all seeds (n=20)"]
 
@@ -367,6 +367,6 @@ def test_returns_given_axes_and_composes(ds):
     fig, axs = plt.subplots(2, 2)
     assert plots.sensitivity(ds, "beta_mu", ax=axs[0, 0]) is axs[0, 0]
     assert plots.heatmap(ds, "beta_mu", "beta_sigma", ax=axs[0, 1]) is axs[0, 1]
-    assert plots.learning_curves(ds, by="beta_mu", ax=axs[1, 0]) is axs[1, 0]
+    assert plots.learning_curves(ds, "collided", by="beta_mu", ax=axs[1, 0]) is axs[1, 0]
     assert plots.distribution(ds, by="beta_mu", ax=axs[1, 1]) is axs[1, 1]
     fig.canvas.draw()  # renders without error under Agg

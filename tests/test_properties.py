@@ -33,6 +33,7 @@ from dcsjax.network import DCSParams
 from dcsjax.reinforce import ReinforceDCS, ReinforceParams
 from dcsjax.validation import ConfigError
 from experiments import avoidance as A
+from experiments.avoidance.config import parse_value
 from sim.worlds import MAX_COORD, MIN_START_CLEARANCE
 
 SETTINGS = settings(
@@ -380,10 +381,13 @@ def _config_ranges():
     out["reinforce.sigma_max"] = ("real", ReinforceParams._RANGES["sigma_max"], (5.0, BIG))
     for k, rng in DCSParams._RANGES.items():
         out[f"dcs.{k}"] = ("real", rng, None)
-    for (sec, k), rng in A.RANGES.items():
-        out[f"{sec}.{k}"] = ("real", rng, None)
-    for (sec, k), (lo, hi) in A.INTS.items():
-        out[f"{sec}.{k}"] = ("int", lo, hi)
+    # the experiment's own keys, as its schema declares them
+    for sec in ("controller", "reward", "criterion", "run"):
+        for k, key in A.SCHEMA[sec].items():
+            if key.kind == "real":
+                out[f"{sec}.{k}"] = ("real", key.range, None)
+            elif key.kind == "int":
+                out[f"{sec}.{k}"] = ("int", *key.range)
     out["run.max_segments"] = ("int", 4, 100_000)  # valid only from the worlds' size, below
     for k in ("noise", "cone_width", "v_max", "omega_max", "x_min", "x_max"):
         rng, safe = SIM_RANGES[k]
@@ -404,6 +408,8 @@ def test_config_ranges_cover_every_key():
 
 def _owner(key: str) -> tuple[str, str]:
     sec, k = key.split(".")
+    if key == "reward.collision":
+        return "SimParams", "reward_collision"
     if key in ("sim.sonar",) or sec not in SECTION_OWNER:
         return sec, k
     return SECTION_OWNER[sec], k
@@ -483,7 +489,7 @@ def test_resolve_config_random_sets(case):
         for s in sets:
             key, text = s.split("=", 1)
             sec, k = key.split(".")
-            assert cfg[sec][k] == A._parse_value(text)
+            assert cfg[sec][k] == parse_value(text)
 
 
 def _a_valid_value(spec) -> float:

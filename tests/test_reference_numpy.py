@@ -440,9 +440,10 @@ def test_a_wrong_reference_is_caught(monkeypatch, seed, patch, field):
 
 def test_numpy_training_loop_runs_the_whole_step():
     from experiments.avoidance import build_params, resolve_config
+    from experiments.avoidance.reference import numpy_training_loop
 
     params = build_params(resolve_config())
-    out = R.numpy_training_loop(450, seed=0, params=params)
+    out = numpy_training_loop(450, seed=0, params=params)
     assert out["steps"] == 450 and out["seconds"] > 0
     assert out["steps_per_s"] == pytest.approx(450 / out["seconds"])
     assert out["trials"] >= 2  # trials last at most 200 steps

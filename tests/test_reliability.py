@@ -30,6 +30,8 @@ from dcsjax import results as R
 from dcsjax.reinforce import ReinforceDCS
 from dcsjax.validation import ConfigError
 from experiments import avoidance as A
+from experiments.avoidance import driver
+from experiments.avoidance.cli import main as avoidance_main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -99,7 +101,7 @@ def tmp_files(d: Path) -> list[Path]:
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("reference") / "run"
-    assert A.main([*SMALL, "--out", str(out)]) == 0
+    assert avoidance_main([*SMALL, "--out", str(out)]) == 0
     meta = json.loads((out / "checkpoint.json").read_text())
     assert meta["chunk"] >= 1, "the small run must take at least two chunks"
     return out
@@ -141,7 +143,7 @@ def partial(reference, tmp_path_factory) -> Path:
     with pytest.MonkeyPatch.context() as mp:
         _fail_on(mp, "checkpoint.npz", 2, Killed())
         with pytest.raises(Killed):
-            A.main([*SMALL, "--out", str(out)])
+            avoidance_main([*SMALL, "--out", str(out)])
     assert json.loads((out / "checkpoint.json").read_text())["chunk"] == 0
     assert not (out / "results.npz").exists()
     return out
@@ -254,7 +256,7 @@ def test_damaged_checkpoint_is_refused_and_left_untouched(partial_copy, capsys, 
     damage(run)
     before = digest(run)
     capsys.readouterr()
-    rc = A.main([*SMALL, "--out", str(run), "--resume"])
+    rc = avoidance_main([*SMALL, "--out", str(run), "--resume"])
     line = one_error_line(capsys.readouterr().err)
     assert rc == 2
     names = name if isinstance(name, tuple) else (name,)
@@ -290,7 +292,7 @@ RESULT_DAMAGE = [
 def test_damaged_results_are_refused_by_load(finished_copy, damage, name, what):
     damage(finished_copy)
     with pytest.raises(R.ResultsError) as exc:
-        R.load(finished_copy)
+        A.load(finished_copy)
     assert name in str(exc.value) and what in str(exc.value)
 
 
@@ -305,7 +307,7 @@ def test_results_npz_that_is_not_a_zip_is_refused(tmp_path):
 
 def test_checkpoint_of_another_configuration_is_refused(partial_copy, capsys):
     before = digest(partial_copy)
-    rc = A.main([*SMALL, "--out", str(partial_copy), "--resume", "--set", "gamma=0.5"])
+    rc = avoidance_main([*SMALL, "--out", str(partial_copy), "--resume", "--set", "gamma=0.5"])
     line = one_error_line(capsys.readouterr().err)
     assert rc == 2 and "options differ" in line and "reinforce.gamma" in line
     assert digest(partial_copy) == before
@@ -405,13 +407,14 @@ def test_save_arrays_failing_at_the_json_keeps_a_loadable_pair(tmp_path, monkeyp
 def test_cli_disk_full_at_the_first_write_stops_before_training(tmp_path, capsys, monkeypatch):
     """config.json is written before anything is compiled: a full disk shows up there."""
     seen = _fail_on(monkeypatch, "config.json", 1, _enospc())
-    monkeypatch.setattr(A, "train", lambda *a, **k: pytest.fail("training started"))
+    monkeypatch.setattr(driver, "run", lambda *a, **k: pytest.fail("training started"))
     out = tmp_path / "run"
-    assert A.main([*SMALL, "--out", str(out)]) == 2
+    assert avoidance_main([*SMALL, "--out", str(out)]) == 2
     assert seen["n"] == 1
     line = one_error_line(capsys.readouterr().err)
     assert "No space left on device" in line
-    assert list(out.iterdir()) == []  # no config.json, no temp file
+    # no config.json, no temp file (the writer's lock file stays, empty)
+    assert [p.name for p in out.iterdir()] == [".lock"]
 
 
 @needs_proc
@@ -420,14 +423,14 @@ def test_cli_disk_full_during_a_checkpoint(reference, tmp_path, capsys, monkeypa
     temp file, no results; after space is freed ``--resume`` finishes bit-identically."""
     out = tmp_path / "run"
     _fail_on(monkeypatch, "checkpoint.npz", 2, _enospc())
-    assert A.main([*SMALL, "--out", str(out)]) == 2
+    assert avoidance_main([*SMALL, "--out", str(out)]) == 2
     line = one_error_line(capsys.readouterr().err)
     assert "No space left on device" in line
     assert not tmp_files(out) and not (out / "results.npz").exists()
     _, meta = R.load_arrays(out / "checkpoint")
     assert meta["chunk"] == 0  # the last good checkpoint
     monkeypatch.undo()
-    assert A.main([*SMALL, "--out", str(out), "--resume"]) == 0
+    assert avoidance_main([*SMALL, "--out", str(out), "--resume"]) == 0
     arrays_identical(reference, out)
 
 
@@ -436,9 +439,9 @@ def test_kill_between_checkpoint_files_loses_at_most_one_chunk(reference, tmp_pa
     out = tmp_path / "run"
     _fail_on(monkeypatch, "checkpoint.json", 2, Killed())  # after the 2nd npz is in place
     with pytest.raises(Killed):
-        A.main([*SMALL, "--out", str(out)])
+        avoidance_main([*SMALL, "--out", str(out)])
     monkeypatch.undo()
-    assert A.main([*SMALL, "--out", str(out), "--resume"]) == 0
+    assert avoidance_main([*SMALL, "--out", str(out), "--resume"]) == 0
     arrays_identical(reference, out)
 
 
@@ -451,13 +454,13 @@ def test_output_under_a_regular_file_is_refused_before_training(tmp_path, capsys
     """(Works as root, which ignores permission bits.)"""
     f = tmp_path / "somefile"
     f.write_text("keep me")
-    monkeypatch.setattr(A, "train", lambda *a, **k: pytest.fail("training started"))
-    assert A.main([*SMALL, "--out", str(f / "x")]) == 2
+    monkeypatch.setattr(driver, "run", lambda *a, **k: pytest.fail("training started"))
+    assert avoidance_main([*SMALL, "--out", str(f / "x")]) == 2
     line = one_error_line(capsys.readouterr().err)
     assert "somefile" in line
     assert f.read_text() == "keep me" and sorted(tmp_path.iterdir()) == [f]
     # an --out that is itself a file is refused (without --overwrite) and kept
-    assert A.main([*SMALL, "--out", str(f)]) == 2
+    assert avoidance_main([*SMALL, "--out", str(f)]) == 2
     assert "pass --overwrite" in one_error_line(capsys.readouterr().err)
     assert f.read_text() == "keep me"
 
@@ -467,9 +470,9 @@ def test_output_in_read_only_directory_is_refused(tmp_path, capsys, monkeypatch)
     parent = tmp_path / "ro"
     parent.mkdir()
     parent.chmod(0o500)
-    monkeypatch.setattr(A, "train", lambda *a, **k: pytest.fail("training started"))
+    monkeypatch.setattr(driver, "run", lambda *a, **k: pytest.fail("training started"))
     try:
-        assert A.main([*SMALL, "--out", str(parent / "x")]) == 2
+        assert avoidance_main([*SMALL, "--out", str(parent / "x")]) == 2
         line = one_error_line(capsys.readouterr().err)
         assert "ermission" in line
         assert list(parent.iterdir()) == []
@@ -535,9 +538,9 @@ BAD_INPUTS = [
 
 @pytest.mark.parametrize(("args", "pattern"), BAD_INPUTS)
 def test_bad_input_gives_one_line_naming_the_problem(tmp_path, capsys, monkeypatch, args, pattern):
-    monkeypatch.setattr(A, "get_program", lambda *a: pytest.fail("compiled for a bad input"))
+    monkeypatch.setattr(driver, "get_program", lambda *a: pytest.fail("compiled for a bad input"))
     out = tmp_path / "out"
-    assert A.main([*SMALL, *args(tmp_path), "--out", str(out)]) == 2
+    assert avoidance_main([*SMALL, *args(tmp_path), "--out", str(out)]) == 2
     line = one_error_line(capsys.readouterr().err)
     assert re.search(pattern, line), line
     assert not out.exists()
@@ -545,7 +548,10 @@ def test_bad_input_gives_one_line_naming_the_problem(tmp_path, capsys, monkeypat
 
 def test_config_file_not_utf8(tmp_path, capsys):
     out = tmp_path / "out"
-    assert A.main([*SMALL, "--config", _config(tmp_path, b"\xff\xfe{}"), "--out", str(out)]) == 2
+    assert (
+        avoidance_main([*SMALL, "--config", _config(tmp_path, b"\xff\xfe{}"), "--out", str(out)])
+        == 2
+    )
     assert "config.json" in one_error_line(capsys.readouterr().err)
 
 

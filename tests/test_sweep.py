@@ -23,6 +23,8 @@ from dcsjax import results as R
 from dcsjax.validation import ConfigError
 from experiments import avoidance as A
 from experiments import sweep as S
+from experiments.avoidance import driver
+from experiments.avoidance import sweep as SW
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ["--seeds", "6", "--trials", "12", "--chunk-steps", "200", "--eval-steps", "30"]
@@ -46,7 +48,7 @@ def _equal(a, b):
 def full(tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep") / "full"
     _sweep(out)
-    return R.load(out)
+    return A.load(out)
 
 
 def test_dataset_has_one_dim_per_grid_axis(full):
@@ -65,7 +67,7 @@ def test_grid_point_equals_a_plain_run_with_that_config(full, tmp_path):
     cfg = A.resolve_config(
         None, ["beta_mu=3e-4"], seeds=6, trials=12, chunk_steps=200, eval_steps=30, sonar="ideal"
     )
-    run = A.train(cfg, tmp_path, log=lambda m: None, job=A.single_job(cfg, tmp_path, 1))
+    run = driver.run(cfg, A.single_job(cfg, tmp_path, 1), log=lambda m: None)
     arrays, _, _ = A.summarize(cfg, run)
     point = full.sel(beta_mu=3e-4, sonar="ideal")
     n_eval = arrays["eval_speed"].shape[1]
@@ -81,32 +83,32 @@ def test_parts_and_memory_split_reproduce_the_whole_sweep(full, tmp_path, capsys
     out = tmp_path / "parts"
     _sweep(out, "--part", "0/2")
     with pytest.raises(R.ResultsError, match="missing"):
-        R.load(out)  # half a sweep is refused, naming what is missing
+        A.load(out)  # half a sweep is refused, naming what is missing
     _sweep(out, "--part", "1/2")
-    _equal(R.load(out), full)
+    _equal(A.load(out), full)
     capsys.readouterr()
     _sweep(tmp_path / "mem", "--max-memory", "0.0025")
     assert "split into 2 programs" in capsys.readouterr().out
-    _equal(R.load(tmp_path / "mem"), full)
+    _equal(A.load(tmp_path / "mem"), full)
 
 
 def test_sweep_resume_after_a_stop(full, tmp_path):
     out = tmp_path / "stopped"
     args = S.parse_args([*BASE, *GRID, "--no-plots", "--out", str(out)])
-    real_train = A.train
+    real_run = driver.run
 
     def stop_early(*a, **kw):
-        return real_train(*a, **kw, stop_after_chunks=1)
+        return real_run(*a, **kw, stop_after_chunks=1)
 
-    A.train = stop_early
+    driver.run = stop_early
     try:
         with pytest.raises(A.Stop):
             S._main(args, [])
     finally:
-        A.train = real_train
+        driver.run = real_run
     assert (out / "checkpoint.json").exists() and not (out / "results.npz").exists()
     _sweep(out, "--resume")
-    _equal(R.load(out), full)
+    _equal(A.load(out), full)
 
 
 def _subprocess_env(**extra):
@@ -124,7 +126,7 @@ def test_sharded_over_four_cpu_devices_equals_one_device(full, tmp_path):
     p = subprocess.run(cmd + [str(out)], env=env, cwd=ROOT, capture_output=True, text=True)
     assert p.returncode == 0, p.stderr[-2000:]
     assert "on 4 device(s)" in p.stdout
-    _equal(R.load(out), full)
+    _equal(A.load(out), full)
 
 
 def _free_port():
@@ -155,21 +157,21 @@ def test_two_jax_distributed_processes_merge_to_the_whole_sweep(full, tmp_path):
         _, err = p.communicate(timeout=900)
         assert p.returncode == 0, err[-2000:]
     assert sorted(d.name for d in out.iterdir()) == ["part-0-of-2", "part-1-of-2"]
-    _equal(R.load(out), full)
+    _equal(A.load(out), full)
 
 
 def test_changing_grid_values_does_not_recompile(full, tmp_path):
     base = A.resolve_config(None, [], seeds=6, trials=12, chunk_steps=200, eval_steps=30)
-    plan = S.make_plan(base, S.parse_grid(["beta_mu=1e-4,3e-4", "sonar=realistic,ideal"]))
-    job = S.jobs(plan, tmp_path)[0]
+    plan = SW.make_plan(base, SW.parse_grid(["beta_mu=1e-4,3e-4", "sonar=realistic,ideal"]))
+    job = SW.jobs(plan, tmp_path)[0]
     prog = A.get_program(job.st)
     fn = next(iter(prog._chunks.values()))  # compiled by the `full` sweep
     before = fn._cache_size()
-    plan2 = S.make_plan(base, S.parse_grid(["beta_mu=2e-3,5e-3", "noise=0.0,0.1"]))
-    job2 = S.jobs(plan2, tmp_path)[0]
+    plan2 = SW.make_plan(base, SW.parse_grid(["beta_mu=2e-3,5e-3", "noise=0.0,0.1"]))
+    job2 = SW.jobs(plan2, tmp_path)[0]
     assert job2.st == job.st and A.get_program(job2.st) is prog
     c = prog.init(job2.skeys, job2.params)
-    keys = A._chunk_keys(job2.skeys, 0)
+    keys = driver.chunk_keys(job2.skeys, 0)
     prog.chunk(c, keys, job2.params, "sim_train", n_steps=200, learn=True, record=True)
     assert fn._cache_size() == before
 
@@ -193,7 +195,7 @@ def test_changing_grid_values_does_not_recompile(full, tmp_path):
 def test_bad_grids_are_refused_before_compiling(grid, pattern):
     base = A.resolve_config(None, [], seeds=2, trials=5)
     with pytest.raises(ConfigError, match=pattern):
-        S.make_plan(base, S.parse_grid(grid))
+        SW.make_plan(base, SW.parse_grid(grid))
 
 
 def test_cli_error_is_one_line_and_leaves_results_alone(full, tmp_path, capsys):
@@ -210,7 +212,7 @@ def test_cli_error_is_one_line_and_leaves_results_alone(full, tmp_path, capsys):
 
 
 def test_logspace_and_dry_run(capsys):
-    ax = S.parse_axis("reinforce.beta_sigma=logspace:-4:-2:5")
+    ax = SW.parse_axis("reinforce.beta_sigma=logspace:-4:-2:5")
     assert ax.name == "beta_sigma" and ax.section == "reinforce"
     np.testing.assert_allclose(ax.values, [1e-4, 10**-3.5, 1e-3, 10**-2.5, 1e-2], rtol=1e-5)
     assert S.main([*BASE, *GRID, "--dry-run"]) == 0

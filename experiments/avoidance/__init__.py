@@ -1,0 +1,81 @@
+"""The paper's experiment as a library: REINFORCE + adaptive critic in one DCS learns collision
+avoidance for a simulated TRC Labmate — hundreds of seeds in one vmapped, jit-compiled program.
+
+Paper §4: eight sonar readings in, forward velocity and turn rate out; the environment's
+reinforcement ``r(t) = Ψ(s_t) − Ψ(s_{t−1})`` from the four front sonars (eqs. 17–18,
+:mod:`sim.reward`), ``−100`` when a collision ends the trial; trials of at most 200 steps in the
+training world; the controller starts from the single rule of eq. (16). Every seed trains until
+it has completed ``run.trials`` trials; after each chunk all seeds are evaluated in the *test*
+world with learning frozen (the "learned" criterion: :mod:`experiments.avoidance.summary`).
+
+From Python::
+
+    from experiments.avoidance import train, evaluate, load, load_agent
+    ds = train(seeds=8, trials=300)            # the results as an xarray.Dataset
+
+From the shell: ``python -m experiments.avoidance --seeds 8 --trials 300 --out runs/x`` (or the
+installed ``dcsjax-avoidance``). One concern per module:
+
+* :mod:`~experiments.avoidance.config` — the schema of every key (static vs traced, defaults,
+  ranges), resolving and validating a configuration;
+* :mod:`~experiments.avoidance.build` — worlds, controller, traced parameters, eq. 16;
+* :mod:`~experiments.avoidance.program` — the compiled program (training steps, evaluation);
+* :mod:`~experiments.avoidance.driver` — chunks, checkpoints, resume, progress;
+* :mod:`~experiments.avoidance.summary` — the results arrays, the summary, provenance;
+* :mod:`~experiments.avoidance.figures` — the run's plots;
+* :mod:`~experiments.avoidance.results` — loading results (sweep parts merged), agents, rules;
+* :mod:`~experiments.avoidance.outdir` — the results directory and its lock;
+* :mod:`~experiments.avoidance.sweep` — grids of traced parameters as one program;
+* :mod:`~experiments.avoidance.reference` — the training loop in plain NumPy (a baseline);
+* :mod:`~experiments.avoidance.api` — ``train``, ``evaluate``;
+* :mod:`~experiments.avoidance.cli` — the command line.
+"""
+
+from experiments.avoidance.api import evaluate, load, make_config, train, train_or_load
+from experiments.avoidance.build import build_params, load_worlds
+from experiments.avoidance.config import (
+    DEFAULTS,
+    SCHEMA,
+    STATIC_KEYS,
+    Static,
+    describe_keys,
+    resolve_config,
+    resolve_key,
+    static_of,
+    validate_config,
+)
+from experiments.avoidance.driver import Job, Stop, seed_keys, single_job
+from experiments.avoidance.program import TRIAL_VARS, Program, get_program
+from experiments.avoidance.results import explain, load_agent, load_agents
+from experiments.avoidance.summary import final_collision_rate, summarize
+
+__all__ = [
+    "DEFAULTS",
+    "SCHEMA",
+    "STATIC_KEYS",
+    "TRIAL_VARS",
+    "Job",
+    "Program",
+    "Static",
+    "Stop",
+    "build_params",
+    "describe_keys",
+    "evaluate",
+    "explain",
+    "final_collision_rate",
+    "get_program",
+    "load",
+    "load_agent",
+    "load_agents",
+    "load_worlds",
+    "make_config",
+    "resolve_config",
+    "resolve_key",
+    "seed_keys",
+    "single_job",
+    "static_of",
+    "summarize",
+    "train",
+    "train_or_load",
+    "validate_config",
+]

@@ -1,0 +1,187 @@
+"""Training and evaluation from Python.
+
+    from experiments.avoidance import train, evaluate, load, load_agent
+
+    ds = train(seeds=8, trials=300)                   # an xarray.Dataset, nothing on disk
+    ds = train({"reinforce": {"beta_mu": 3e-4}}, seeds=8, out="runs/x")  # and a directory
+    ev = evaluate("runs/x", episodes_steps=1500)      # the trained controllers, frozen
+    agent = load_agent("runs/x", seed=0)
+
+:func:`train` is what ``python -m experiments.avoidance`` runs; the command line adds only
+argument parsing, Ctrl-C handling and printing.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from dcsjax import results as R
+from experiments.avoidance import driver
+from experiments.avoidance.build import build_params
+from experiments.avoidance.config import DEFAULTS, resolve_config, static_of, update_config
+from experiments.avoidance.outdir import claim
+from experiments.avoidance.program import EVAL_VARS, get_program
+from experiments.avoidance.results import explain, load_agents
+from experiments.avoidance.summary import provenance, summarize
+
+
+def make_config(config: dict | str | Path | None = None, **settings) -> dict:
+    """A validated configuration: the defaults, updated by ``config`` (a dict of sections
+    and/or bare keys, or a JSON file) and then by keyword ``settings`` (bare keys such as
+    ``seeds=8``, ``beta_mu=3e-4``, or ``section__key=value``)."""
+    if isinstance(config, str | Path):
+        return resolve_config(config, **settings)
+    import copy
+
+    base = copy.deepcopy(DEFAULTS)
+    if config is not None:
+        update_config(base, config)
+    return resolve_config(base=base, **settings)
+
+
+def train(
+    config: dict | str | Path | None = None,
+    out: str | Path | None = None,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    plots: bool = True,
+    log=None,
+    handle_sigint: bool = False,
+    return_agents: bool = False,
+    argv: list[str] | None = None,
+    stop_after_chunks: int | None = None,
+    **settings,
+):
+    """Train every seed of ``config`` (see :func:`make_config`) and return the results dataset.
+
+    ``out``: a results directory (optional). With it, training checkpoints after every chunk,
+    can be resumed (``resume=True``, same configuration) and writes ``config.json``,
+    ``results.npz/json``, ``summary.json``, ``plots/`` (unless ``plots=False``) and
+    ``rules_seed0.txt``; a non-empty directory is refused unless ``overwrite``, and a directory
+    another process is writing is always refused. Without it nothing touches the disk.
+
+    ``log``: a function taking one progress line per chunk (default: print; ``False``: quiet).
+    ``handle_sigint``: turn Ctrl-C into "finish the chunk, checkpoint, stop" (the command line
+    does; off by default, so a notebook's interrupt works as usual). ``stop_after_chunks``:
+    stop (raising :class:`driver.Stop`) after that many chunks, leaving a checkpoint to resume
+    (for tests of resuming). ``return_agents``: also
+    return the trained controllers (an ``AgentState`` with a leading seed axis), for
+    :func:`evaluate`. ``ds.attrs["summary"]`` holds the JSON summary.
+    """
+    cfg = make_config(config, **settings)
+    say = (lambda m: None) if log is False else (log or (lambda m: print(m, flush=True)))
+    with claim(out, resume, overwrite, {"config": cfg}) as odir:
+        prov = provenance(argv if argv is not None else [])
+        if odir is not None and not resume:
+            R.atomic_write_text(
+                odir / "config.json", json.dumps({"config": cfg, "provenance": prov}, indent=1)
+            )
+        st = static_of(cfg)
+        say(
+            f"training {st.n_seeds} seeds x {st.trials} trials ({cfg['sim']['sonar']} sonar) in "
+            f"one vmapped program; chunks of {st.chunk_steps} steps"
+            + (f"; results in {odir}/" if odir is not None else "")
+        )
+        run = driver.run(
+            cfg,
+            driver.single_job(cfg, odir),
+            resume=resume,
+            log=say,
+            stop_after_chunks=stop_after_chunks,
+            handle_sigint=handle_sigint,
+        )
+        arrays, meta, summary = summarize(cfg, run)
+        meta["attrs"].update(
+            {k: v if isinstance(v, str) else json.dumps(v) for k, v in prov.items()}
+        )
+        meta["attrs"]["summary"] = json.dumps(summary)
+        if odir is not None:
+            R.save_arrays(odir / "results", arrays, meta)
+            R.atomic_write_text(odir / "summary.json", json.dumps(summary, indent=1))
+            if plots:
+                from experiments.avoidance.figures import write_plots
+
+                write_plots(odir, cfg, arrays, run, log=say)
+            R.atomic_write_text(odir / "rules_seed0.txt", explain(odir, 0) + "\n")
+    ds = R.to_dataset(arrays, meta, {"config": cfg})
+    return (ds, run["carry"]["agent"]) if return_agents else ds
+
+
+def load(path):
+    """The results dataset of a run or sweep directory (see :func:`experiments.avoidance.
+    results.load`)."""
+    from experiments.avoidance.results import load as _load
+
+    return _load(path)
+
+
+def evaluate(
+    source,
+    config: dict | None = None,
+    *,
+    steps: int | None = None,
+    world: str = "test",
+    root_seed: int = 0,
+):
+    """Evaluate trained controllers with learning frozen, each seed from the world's start.
+
+    ``source``: a run directory (its checkpoint's controllers and its configuration), or an
+    ``AgentState`` with a leading seed axis (from ``train(..., return_agents=True)``) together
+    with its ``config``. ``steps``: controller steps per seed (default ``run.eval_steps``);
+    ``world``: ``"test"`` or ``"train"``; ``root_seed``: the evaluation's own random stream.
+    Returns an :class:`xarray.Dataset` over ``seed`` of :data:`EVAL_VARS` (speed in m/s,
+    collisions, distance in m, collisions per 100 m, whether the criterion is met).
+    """
+    import dataclasses
+
+    import xarray as xr
+
+    from dcsjax.validation import ConfigError, check_choice, check_int
+
+    if isinstance(source, str | Path):
+        cfg, agents = load_agents(source)
+    else:
+        if config is None:
+            raise ConfigError("evaluate(agents, config): the agents' configuration is needed")
+        cfg, agents = make_config(config), source
+    check_choice("evaluate: world", world, ["test", "train"])
+    n_steps = check_int(
+        "evaluate: steps", cfg["run"]["eval_steps"] if steps is None else steps, lo=1
+    )
+    n = int(np.asarray(agents.step).shape[0])
+    st = dataclasses.replace(static_of(cfg), n_seeds=n, eval_steps=n_steps)
+    params = build_params(cfg)
+    if world == "train":
+        params = dict(params, sim_test=params["sim_train"])
+    keys = driver.seed_keys(root_seed, n)
+    tot = get_program(st).evaluate({"agent": jax.device_put(agents)}, keys, params)
+    return xr.Dataset(
+        {k: (("seed",), np.asarray(tot[k])) for k in EVAL_VARS},
+        coords={"seed": np.arange(n)},
+        attrs={"world": world, "steps": n_steps, "config": json.dumps(cfg)},
+    )
+
+
+def train_or_load(out, config: dict | str | Path | None = None, **settings):
+    """The results of ``config`` in ``out``: loaded when ``out`` holds a finished run of exactly
+    this configuration, trained there otherwise (resumed from its checkpoint when one is
+    there). For notebooks that should reuse a long run. A finished run of another
+    configuration is refused, naming what differs."""
+    from dcsjax.validation import ConfigError
+    from experiments.avoidance.outdir import config_diff
+
+    cfg = make_config(config, **settings)
+    out = Path(out)
+    if (out / "results.npz").exists():
+        ds = load(out)
+        diff = config_diff(cfg, json.loads(ds.attrs["config"]), "config")
+        if diff:
+            raise ConfigError(f"{out} holds a run of another configuration ({', '.join(diff)})")
+        return ds
+    resume = any(out.glob("checkpoint*.json"))
+    return train(cfg, out, resume=resume, plots=False, log=False)

@@ -1,0 +1,74 @@
+"""From a configuration to the pieces of the program: the worlds, the controller and the
+environment (static), and the traced parameters.
+
+The traced parameters of a run are the pytree ``{"agent", "sim_train", "sim_test",
+"criterion", "prior"}``: the controller's :class:`dcsjax.ReinforceParams`, the simulator's
+:class:`sim.SimParams` in the training and the test world (the reward's weights, eqs. 17-18
+and ``r_final``, are fields of these: the environment owns its reward), the learned
+criterion's thresholds and the eq. 16 prior rule's values.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+import sim
+from dcsjax.network import DCSParams
+from dcsjax.reinforce import ReinforceDCS, ReinforceParams
+
+PRIOR_KEYS = ("v0", "sigma_v0", "sigma_w0")
+
+
+def load_worlds(cfg: dict):
+    """The training and test worlds of ``cfg`` (built-in unless ``run.world`` /
+    ``run.test_world`` name a JSON file)."""
+    ms = cfg["run"]["max_segments"]
+    r = cfg["run"]
+    train = sim.load_world(r["world"], max_segments=ms) if r["world"] else sim.training_world(ms)
+    test = (
+        sim.load_world(r["test_world"], max_segments=ms) if r["test_world"] else sim.test_world(ms)
+    )
+    # [decision] run.max_segments is the capacity a world may use; each world is stored in
+    # the fewest slots (a multiple of 8) that hold it, which only makes the simulator faster
+    # (bit-identical results, see sim.fit_world)
+    return sim.fit_world(train), sim.fit_world(test)
+
+
+def sim_config(max_segments: int) -> sim.SimConfig:
+    """The simulator's static configuration of the experiment."""
+    return sim.SimConfig(max_segments=max_segments)
+
+
+def controller(n_max: int, kohonen: str, config: sim.SimConfig | None = None) -> ReinforceDCS:
+    """The controller: one input per sonar of the simulator, (v, ω) out."""
+    n_sonars = (config or sim.SimConfig()).n_sonars
+    return ReinforceDCS(n_max=n_max, obs_dim=n_sonars, action_dim=2, kohonen=kohonen)
+
+
+def build_params(cfg: dict, check_only: bool = False):
+    """Traced parameters (validated by the libraries, which name their fields)."""
+    agent = ReinforceParams.create(dcs=DCSParams.create(**cfg["dcs"]), **cfg["reinforce"])
+    s = {k: v for k, v in cfg["sim"].items() if k != "sonar" and v is not None}
+    s["reward_collision"] = cfg["reward"]["collision"]
+    train, test = load_worlds(cfg)
+    sim_train, sim_test = (
+        sim.make_params(w, sonar=cfg["sim"]["sonar"], config=sim_config(w.max_segments), **s)
+        for w in (train, test)
+    )
+    if check_only:
+        return None
+    f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+    return {
+        "agent": agent,
+        "sim_train": sim_train,
+        "sim_test": sim_test,
+        "criterion": {k: f32(v) for k, v in cfg["criterion"].items()},
+        "prior": {k: f32(cfg["controller"][k]) for k in PRIOR_KEYS},
+    }
+
+
+def initial_agent(ctl: ReinforceDCS, params):
+    """The controller at the start of a run: eq. 16's single rule at the free-space (time-out)
+    reading of the training world (:meth:`ReinforceDCS.prior`)."""
+    pr = params["prior"]
+    return ctl.prior(params["sim_train"].x_max, pr["v0"], pr["sigma_v0"], pr["sigma_w0"])

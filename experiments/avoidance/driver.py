@@ -1,0 +1,225 @@
+"""The host driver: chunks of the compiled program, evaluations, checkpoints, progress.
+
+:func:`run` trains (or resumes) a :class:`Job` chunk by chunk. A checkpoint is written after
+every chunk when the job has a checkpoint path; SIGINT is turned into "finish the chunk, write
+the checkpoint, stop" only when the caller asks (the command line does; a notebook does not).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dcsjax import results as R
+from experiments.avoidance.build import build_params
+from experiments.avoidance.config import Static, static_of
+from experiments.avoidance.program import get_program
+from experiments.avoidance.summary import criterion_counts
+
+
+def seed_keys(root_seed: int, n: int):
+    """Per-run keys ``fold_in(root, seed)``: adding seeds leaves existing runs unchanged."""
+    root = jax.random.PRNGKey(root_seed)
+    return jax.vmap(lambda i: jax.random.fold_in(root, i))(np.arange(n))
+
+
+def chunk_keys(skeys, chunk: int, salt: int = 0):
+    """The keys of chunk ``chunk`` (``salt`` 1: its evaluation)."""
+    return jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, chunk), salt))(skeys)
+
+
+class Stop(Exception):
+    """Raised by :func:`run` after ``stop_after_chunks`` chunks (tests of resuming)."""
+
+
+@dataclasses.dataclass
+class Job:
+    """One compiled batch of runs: ``n_real`` runs (the rest pads the batch to a multiple of the
+    device count and is dropped from the results), their keys and traced parameters;
+    ``ckpt``: where its checkpoint goes (``None``: kept in memory only)."""
+
+    st: Static
+    params: Any
+    skeys: Any
+    n_real: int
+    ckpt: Path | None
+    label: str = ""
+
+
+def local_devices() -> int:
+    return jax.local_device_count()
+
+
+def pad_runs(tree, n_pad: int):
+    """Repeat the last run ``n_pad`` times along the leading axis (padding for sharding).
+    [decision] Padding runs duplicate the last real run, so checkpoints hold only the real runs
+    (``[:n_real]``) and a run can resume on a different number of devices."""
+    if n_pad == 0:
+        return tree
+    return jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], n_pad, 0)]), tree)
+
+
+def single_job(cfg: dict, out: Path | None, n_devices: int | None = None) -> Job:
+    """The job of one configuration: every seed shares one parameter set; the seeds are split
+    over the local devices (padded to a multiple of their number)."""
+    st = static_of(cfg)
+    n = st.n_seeds
+    n_dev = min(n_devices or local_devices(), n)
+    n_pad = -n % n_dev
+    st = dataclasses.replace(st, n_seeds=n + n_pad, n_devices=n_dev)
+    skeys = pad_runs(seed_keys(cfg["run"]["root_seed"], n), n_pad)
+    return Job(st, build_params(cfg), skeys, n, None if out is None else out / "checkpoint")
+
+
+@contextlib.contextmanager
+def _sigint_to_flag(enabled: bool, log):
+    """While active, the first Ctrl-C sets ``flag["set"]`` (the chunk finishes and the
+    checkpoint is written); a second one aborts."""
+    flag = {"set": False}
+    if not enabled:
+        yield flag
+        return
+
+    def on_sigint(signum, frame):
+        flag["set"] = True
+        log(
+            "\ninterrupt: finishing the current chunk and writing a checkpoint "
+            "(Ctrl-C again to abort)"
+        )
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    old = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _resume_state(job: Job, prog, check_cfg: dict, n_chunks_max: int, log, prefix: str):
+    """The carry, evaluations, first chunk and earlier wall time from the job's checkpoint."""
+    real = lambda tree: jax.tree.map(lambda x: x[: job.n_real], tree)  # noqa: E731
+    template = real(jax.device_get(prog.init(job.skeys, job.params)))
+    carry, meta = R.load_checkpoint(job.ckpt, template)
+    carry = pad_runs(carry, job.st.n_seeds - job.n_real)
+    if meta.get("config") != check_cfg:
+        raise R.ResultsError(
+            f"{job.ckpt.parent}: the checkpoint was written with a different configuration; "
+            "resume with the same options (the saved config is in config.json)"
+        )
+    saved_chunk, evals = meta.get("chunk"), meta.get("evals")
+    if (
+        not isinstance(saved_chunk, int)
+        or not 0 <= saved_chunk < n_chunks_max
+        or not isinstance(evals, list)
+        or len(evals) != saved_chunk + 1
+    ):
+        raise R.ResultsError(
+            f"{job.ckpt.with_suffix('.json')}: chunk {saved_chunk!r} does not match its "
+            "evaluations (edited or damaged?); refusing to resume from it"
+        )
+    log(
+        f"{prefix}resuming after chunk {saved_chunk} ({meta['trials_min']} trials done on "
+        "every run)"
+    )
+    return carry, evals, saved_chunk + 1, float(meta.get("wall_seconds", 0.0))
+
+
+def run(
+    cfg: dict,
+    job: Job,
+    resume: bool = False,
+    log=print,
+    stop_after_chunks=None,
+    check_cfg: dict | None = None,
+    handle_sigint: bool = False,
+) -> dict:
+    """Run (or resume) ``job``; checkpoint after every chunk (if ``job.ckpt``); return
+    ``{carry, evals, wall_seconds, prog, params, skeys}`` (host arrays of the real runs).
+
+    ``check_cfg`` is what a checkpoint must have been written with (default ``cfg``)."""
+    check_cfg = cfg if check_cfg is None else check_cfg
+    st, params, skeys, n_real = job.st, job.params, job.skeys, job.n_real
+    prog = get_program(st)
+    max_steps = cfg["run"]["max_steps"] or st.trials * 201 + 1
+    n_chunks_max = math.ceil(max_steps / st.chunk_steps)
+    prefix = f"{job.label} " if job.label else ""
+    real = lambda tree: jax.tree.map(lambda x: x[:n_real], tree)  # noqa: E731
+    if resume and job.ckpt is not None and job.ckpt.with_suffix(".json").exists():
+        carry, evals, chunk0, wall_before = _resume_state(
+            job, prog, check_cfg, n_chunks_max, log, prefix
+        )
+    else:
+        carry, evals, chunk0, wall_before = prog.init(skeys, params), [], 0, 0.0
+    t_start = time.perf_counter()
+    with _sigint_to_flag(handle_sigint, log) as interrupted:
+        chunk = chunk0
+        if int(np.asarray(carry["trial"])[:n_real].min()) >= st.trials:
+            chunk = n_chunks_max + 1  # resumed a finished run: nothing left to train
+        while chunk < n_chunks_max:
+            t0 = time.perf_counter()
+            # per-run keys; each step folds in the run's step count
+            carry = prog.chunk(
+                carry, skeys, params, "sim_train", n_steps=st.chunk_steps, learn=True, record=True
+            )
+            trials = np.asarray(carry["trial"])[:n_real]
+            ev = {"chunk": chunk, "trials": trials.tolist()}
+            if st.eval_steps > 0:
+                e = prog.evaluate(carry, chunk_keys(skeys, chunk, 1), params)
+                ev.update({k: np.asarray(v)[:n_real].tolist() for k, v in e.items()})
+            evals.append(ev)
+            dt = time.perf_counter() - t0
+            div = np.asarray(carry["agent"].diverged)[:n_real]
+            now, ever = criterion_counts(evals, st.trials)  # as the summary counts them
+            frac = float(trials.clip(max=st.trials).sum()) / (st.trials * n_real)
+            log(
+                f"{prefix}chunk {chunk:4d} |{_bar(frac)}| trials {int(trials.min())}/"
+                f"{int(np.median(trials))}/{int(trials.max())} of {st.trials} (min/median/max) | "
+                f"met the criterion: at the last evaluation {now}, ever {ever} of {n_real} | "
+                f"diverged {int(div.sum())} | "
+                f"{st.chunk_steps * st.n_seeds / dt:,.0f} agent-steps/s",
+            )
+            if job.ckpt is not None:
+                R.save_checkpoint(
+                    job.ckpt,
+                    real(carry),
+                    {
+                        "chunk": chunk,
+                        "evals": evals,
+                        "config": check_cfg,
+                        "trials_min": int(trials.min()),
+                        "wall_seconds": wall_before + time.perf_counter() - t_start,
+                    },
+                )
+            chunk += 1
+            if int(trials.min()) >= st.trials:
+                break
+            if interrupted["set"]:
+                raise KeyboardInterrupt
+            if stop_after_chunks is not None and chunk - chunk0 >= stop_after_chunks:
+                raise Stop
+        else:
+            if chunk == n_chunks_max:
+                log(f"warning: stopped at run.max_steps = {max_steps} before every seed finished")
+    wall = wall_before + time.perf_counter() - t_start  # summed over resumes
+    return {
+        "carry": real(jax.device_get(carry)),
+        "evals": evals,
+        "wall_seconds": wall,
+        "prog": prog,
+        "params": params,
+        "skeys": skeys[:n_real],
+    }
+
+
+def _bar(frac: float, width: int = 20) -> str:
+    k = int(round(frac * width))
+    return "#" * k + "." * (width - k)

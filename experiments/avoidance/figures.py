@@ -1,0 +1,105 @@
+"""The figures of a run (written by the command line, or by ``train(..., out=dir)``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from dcsjax.stats import moving_average, quantile_band
+from experiments.avoidance.build import load_worlds
+from sim import render
+
+
+def write_plots(out: Path, cfg: dict, arrays: dict, run: dict, log=print) -> None:
+    """The run's figures in ``out/plots/``: Fig. 6 analogues (TD error, reinforcement), units
+    and collisions, trials to criterion, Fig. 5 analogues (seed 0's trajectories)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pdir = out / "plots"
+    pdir.mkdir(exist_ok=True)
+    trials = arrays["trial"]
+    n = arrays["seed"].size
+    show = list(range(min(3, n)))
+
+    # Fig. 6 analogues
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4), layout="constrained")
+    for ax, var, title in [
+        (axes[0], "td_error", "TD error² (100-trial average)"),
+        (axes[1], "reinforcement", "reinforcement per trial (100-trial average)"),
+    ]:
+        ma = moving_average(arrays[var], 100, axis=1)
+        q = quantile_band(ma, (0.25, 0.5, 0.75), axis=0)
+        ax.fill_between(trials, q[0], q[2], alpha=0.3, label="inter-quartile band over seeds")
+        ax.plot(trials, q[1], lw=2, label=f"median of {n} seeds")
+        for s in show:
+            ax.plot(trials, ma[s], lw=0.7, alpha=0.8, label=f"seed {s}")
+        ax.set_xlabel("trial")
+        ax.set_title(title)
+        if var == "td_error":
+            ax.set_yscale("log")
+        ax.legend(fontsize=7)
+    fig.savefig(pdir / "fig6_td_error_reinforcement.png", dpi=110)
+    plt.close(fig)
+
+    # units and collisions over trials
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4), layout="constrained")
+    for ax, var, title in [
+        (axes[0], "units", "DCS units (rules)"),
+        (axes[1], "collided", "collision rate (100-trial average)"),
+    ]:
+        v = moving_average(arrays[var], 100, axis=1) if var == "collided" else arrays[var]
+        q = quantile_band(v, (0.1, 0.5, 0.9), axis=0)
+        ax.fill_between(trials, q[0], q[2], alpha=0.3, label="10-90 % over seeds")
+        ax.plot(trials, q[1], lw=2, label="median")
+        ax.set_xlabel("trial")
+        ax.set_title(title)
+        ax.legend(fontsize=7)
+    fig.savefig(pdir / "units_and_collisions.png", dpi=110)
+    plt.close(fig)
+
+    # trials to criterion
+    ttc = arrays["trials_to_criterion"]
+    fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
+    ok = ttc[ttc >= 0]
+    if ok.size:
+        xs = np.sort(ok)
+        ax.step(xs, np.arange(1, xs.size + 1) / n, where="post")
+    ax.set_xlim(0, cfg["run"]["trials"])
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("training trials")
+    ax.set_ylabel("fraction of seeds that met the criterion")
+    ax.set_title(f"trials to criterion ({ok.size} of {n} seeds met it)")
+    fig.savefig(pdir / "trials_to_criterion.png", dpi=110)
+    plt.close(fig)
+
+    # Fig. 5 analogues: seed 0 at the start of training / after training in the test world
+    prog, params = run["prog"], run["params"]
+    key0 = run["skeys"][0]
+    agent0 = jax.tree.map(
+        lambda x: x[0], jax.jit(prog.init_runs)(run["skeys"][:1], params)["agent"]
+    )
+    trained = jax.tree.map(lambda x: np.asarray(x)[0], run["carry"]["agent"])
+    trained = trained.replace(prev_valid=np.zeros((), bool))
+    p0, c0 = prog.trajectory(agent0, params, "sim_train", key0, 600, True)
+    p1, c1 = prog.trajectory(trained, params, "sim_test", key0, 600, False)
+    train_w, test_w = load_worlds(cfg)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.5), layout="constrained")
+    for ax, w, p, col, title in [
+        (axes[0], train_w, p0, c0, "start of training (training world)"),
+        (axes[1], test_w, p1, c1, "after training (test world, learning frozen)"),
+    ]:
+        render.plot_world(ax, w)
+        render.plot_trajectory(ax, p, col)
+        ax.plot(
+            [], [], "x", color="tab:red", label=f"robot centre at a collision ({int(col.sum())})"
+        )
+        ax.set_title(f"{title}: 60 s")
+        ax.legend(fontsize=7, loc="upper right")
+    fig.savefig(pdir / "fig5_trajectories.png", dpi=110)
+    plt.close(fig)
+    log(f"plots written to {pdir}/")

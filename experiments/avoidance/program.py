@@ -1,0 +1,306 @@
+"""The compiled program: every seed's controller and robot in one vmapped ``lax.scan``.
+
+Each loop iteration is one controller step: the agent sees ``s_t`` with the reinforcement of its
+previous action, learns, and acts; the simulator then either drives (``step_core``) or, when
+the trial has just ended, runs the orientation behaviour in a separate compacted pass over only
+the robots that need it (DESIGN §9: under ``vmap`` a ``cond`` would run it for every robot);
+the reinforcement is the environment's (:mod:`sim.reward`, eqs. 17-18 and ``r_final``).
+Per-trial metrics are accumulated in the loop and written once per trial (memory O(seeds × trials)).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import sim
+from experiments.avoidance.build import controller, initial_agent, sim_config
+from experiments.avoidance.config import Static
+
+TRIAL_VARS = (
+    "collided",
+    "steps",
+    "reinforcement",
+    "td_error",
+    "units",
+    "distance",
+    "speed",
+    "sigma_v",
+    "sigma_w",
+)
+ACC = ("steps", "reinf", "td2", "tdn", "dist", "speed", "sv", "sw", "coll")
+EVAL_VARS = ("speed", "collisions", "distance", "collisions_per_100m", "meets")
+
+
+def fresh_carry(env, key, agent, p_sim, n_trials: int = 0) -> dict:
+    """One robot's loop state at the start of a run: the robot reset in ``p_sim``'s world,
+    ``agent`` with no previous action, empty accumulators, a trial buffer of ``n_trials``."""
+    _, s = env.reset(key, p_sim)
+    return {
+        "agent": agent.replace(prev_valid=jnp.zeros((), bool), trace=jnp.zeros_like(agent.trace)),
+        "sim": s,
+        "reward": jnp.zeros((), jnp.float32),
+        "done": jnp.zeros((), bool),
+        "terminal": jnp.zeros((), bool),
+        "psi": sim.psi(s.readings, p_sim),  # Ψ(s_t), the reward's potential (eq. 18)
+        "acc": {k: jnp.zeros((), jnp.float32) for k in ACC},
+        "trial": jnp.zeros((), jnp.int32),
+        "steps": jnp.zeros((), jnp.int32),
+        "buffer": {k: jnp.full((n_trials,), jnp.nan, jnp.float32) for k in TRIAL_VARS}
+        if n_trials
+        else {},
+    }
+
+
+def trial_record(acc: dict, units):
+    """The per-trial variables (:data:`TRIAL_VARS`) from a trial's accumulators."""
+    steps = jnp.maximum(acc["steps"], 1.0)
+    return {
+        "collided": acc["coll"],
+        "steps": acc["steps"],
+        "reinforcement": acc["reinf"],
+        "td_error": acc["td2"] / jnp.maximum(acc["tdn"], 1.0),
+        "units": jnp.asarray(units).astype(jnp.float32),
+        "distance": acc["dist"],
+        "speed": acc["speed"] / steps,
+        "sigma_v": acc["sv"] / steps,
+        "sigma_w": acc["sw"] / steps,
+    }
+
+
+@functools.lru_cache(maxsize=8)
+def get_program(st: Static) -> Program:
+    """One :class:`Program` (and so one compilation) per static configuration."""
+    return Program(st)
+
+
+class Program:
+    """The compiled pieces for one static configuration (cached per :class:`Static`).
+
+    ``init(seed_keys, params)`` and ``chunk(...)`` are jitted (and sharded over
+    ``st.n_devices``); ``init_runs`` and ``steps`` are the same functions unjitted, for callers
+    that compose them in their own jitted code (evaluation, trajectories, benchmarks)."""
+
+    def __init__(self, st: Static):
+        self.st = st
+        self.p_ax = 0 if st.batched else None  # vmap axis of the traced parameters
+        self.env = sim.LabmateEnv(sim_config(st.max_segments))
+        self.ctl = controller(st.n_max, st.kohonen, self.env.config)
+        self._chunks: dict = {}
+        self._eval_jit = None
+        self.init = jax.jit(self._sharded(self.init_runs, n_args=2))
+
+    def _sharded(self, fn, n_args: int):
+        """``fn(*run_batched_args, params)`` split over ``st.n_devices`` local devices along the
+        run axis with ``jax.shard_map`` (identity for one device). Every argument but the last
+        has a leading run axis; ``params`` has one too when ``st.batched``."""
+        if self.st.n_devices <= 1:
+            return fn
+        from jax.sharding import Mesh
+        from jax.sharding import PartitionSpec as P
+
+        mesh = Mesh(np.array(jax.local_devices()[: self.st.n_devices]), ("runs",))
+        p_spec = P("runs") if self.st.batched else P()
+        return jax.shard_map(
+            fn,
+            mesh=mesh,
+            in_specs=(P("runs"),) * (n_args - 1) + (p_spec,),
+            out_specs=P("runs"),
+            check_vma=False,
+        )
+
+    def chunk(self, carry, keys, params, sim_key: str, n_steps: int, learn: bool, record: bool):
+        """``n_steps`` loop iterations for every run (one compiled program per static choice)."""
+        k = (sim_key, n_steps, learn, record)
+        if k not in self._chunks:
+            f = functools.partial(
+                self.steps, sim_key=sim_key, n_steps=n_steps, learn=learn, record=record
+            )
+            self._chunks[k] = jax.jit(self._sharded(f, n_args=3))
+        return self._chunks[k](carry, keys, params)
+
+    # ---- state ------------------------------------------------------------------------------
+
+    def init_runs(self, seed_keys, params):
+        """Per-run initial carry (vmapped over runs): eq. 16's agent, the robot reset in the
+        training world."""
+
+        def one(key, p):
+            k = jax.random.fold_in(key, 7)
+            agent = initial_agent(self.ctl, p)
+            return fresh_carry(self.env, k, agent, p["sim_train"], self.st.trials)
+
+        return jax.vmap(one, in_axes=(0, self.p_ax))(seed_keys, params)
+
+    # ---- one chunk of loop iterations over all seeds -------------------------------------------
+
+    def steps(self, carry, keys, params, sim_key, n_steps: int, learn: bool, record: bool):
+        """``n_steps`` iterations for every seed; ``keys[S, 2]`` per-run keys (step ``s`` of a
+        run draws from ``fold_in(key, s)``, ``s`` counted in the carry)."""
+        ctl, env, target, p_ax = self.ctl, self.env, self.st.trials, self.p_ax
+        p_sim = params[sim_key]
+        p_agent = params["agent"]
+        n = keys.shape[0]
+
+        def body(c, t):
+            # [decision] the step's key folds in the run's own step count, not the position in
+            # the chunk, so the training records do not depend on the chunk size
+            k = jax.vmap(lambda kk, s: jax.random.split(jax.random.fold_in(kk, s), 3))(
+                keys, c["steps"]
+            )
+            k_agent, k_env, k_or = k[:, 0], k[:, 1], k[:, 2]
+            active = c["trial"] < target if record else jnp.ones((n,), bool)
+            # 1. the agent sees s_t and r(t), learns from δ(t), draws u_t
+            step = functools.partial(ctl.step, grow=False)
+            agent, u, info, req = jax.vmap(step, in_axes=(0, 0, 0, 0, 0, 0, p_ax, 0))(
+                k_agent,
+                c["agent"],
+                c["sim"].readings,
+                c["reward"],
+                c["done"],
+                c["terminal"],
+                p_agent,
+                active & learn,
+            )
+            # growth only for the agents that may insert (a compacted pass; the same result)
+            agent = ctl.grow_where(agent, req, p_agent, params_axis=p_ax)
+            acc = dict(c["acc"])
+            had_prev = c["agent"].prev_valid
+            acc["td2"] = acc["td2"] + jnp.where(had_prev, info.td_error**2, 0.0)
+            acc["tdn"] = acc["tdn"] + had_prev.astype(jnp.float32)
+            # 2. a trial that ended at s_t is recorded now (its last TD error included)
+            done = c["done"]
+            buf = c["buffer"]
+            if record:
+                rec = trial_record(acc, agent.net.n_units)
+                write = done & active
+                idx = jnp.where(write, c["trial"], target)  # out of range -> dropped
+                buf = {
+                    kname: jax.vmap(lambda b, i, v: b.at[i].set(v, mode="drop"))(
+                        buf[kname], idx, rec[kname]
+                    )
+                    for kname in TRIAL_VARS
+                }
+            trial = c["trial"] + (done & active).astype(jnp.int32)
+            acc = jax.tree.map(lambda a: jnp.where(done, 0.0, a), acc)
+            # 3. the simulator: drive (not done) or orientation behaviour (done). u is the
+            # pre-clip sample (eq. 10): the simulator clips it to the actuator limits for
+            # execution only, and returns its reward (eqs. 17-18, r_final)
+            term, _, cinfo, _ = jax.vmap(env.step_core, in_axes=(0, 0, 0, p_ax))(
+                k_env, c["sim"], u, p_sim
+            )
+            oriented, _ = sim.orient_where(
+                k_or, c["sim"], done, p_sim, env.config, params_axis=p_ax
+            )
+            new_sim = jax.tree.map(
+                lambda a, b: jnp.where(done.reshape((n,) + (1,) * (a.ndim - 1)), a, b),
+                oriented,
+                term,
+            )
+            # the environment's reward (sim.reward, eqs. 17-18 and r_final) from the carried
+            # potential Ψ(s_{t-1}) and Ψ(s_t) of the new readings. [decision] Ψ is computed
+            # once per step, here, on the merged readings and carried: recomputing Ψ(s_{t-1})
+            # inside step_core (its reward hook) rounds the 8-term sum differently in another
+            # XLA fusion, which changes trajectories at the float32 rounding level
+            psi_new = jax.vmap(sim.psi, in_axes=(0, p_ax))(new_sim.readings, p_sim)
+            collision = cinfo["collision"] & ~done
+            r = sim.from_potentials(c["psi"], psi_new, collision, p_sim)
+            r = jnp.where(done, 0.0, r)  # the orientation behaviour earns nothing
+            stepped = (~done).astype(jnp.float32)
+            acc["steps"] = acc["steps"] + stepped
+            acc["reinf"] = acc["reinf"] + r
+            acc["dist"] = acc["dist"] + jnp.where(done, 0.0, cinfo["distance"])
+            acc["speed"] = acc["speed"] + stepped * term.vel[:, 0]
+            acc["sv"] = acc["sv"] + stepped * info.sigma[:, 0]
+            acc["sw"] = acc["sw"] + stepped * info.sigma[:, 1]
+            acc["coll"] = jnp.where(done, 0.0, collision.astype(jnp.float32))
+            new = {
+                "agent": agent,
+                "sim": new_sim,
+                "reward": r,
+                "done": jnp.where(done, False, cinfo["done"]),
+                "terminal": jnp.where(done, False, collision),
+                "psi": psi_new,
+                "acc": acc,
+                "trial": trial,
+                "steps": c["steps"] + 1,
+                "buffer": buf,
+            }
+            return new, None
+
+        out, _ = jax.lax.scan(body, carry, jnp.arange(n_steps))
+        return out
+
+    # ---- evaluation ----------------------------------------------------------------------------
+
+    def evaluate(self, carry, keys, params):
+        """Frozen controllers in the test world for ``eval_steps`` steps from its start pose.
+        Returns per-run host arrays :data:`EVAL_VARS`: ``speed`` (m/s), ``collisions``,
+        ``distance`` (m), ``collisions_per_100m`` and ``meets`` (the learned criterion)."""
+        if self._eval_jit is None:
+            self._eval_jit = jax.jit(self._sharded(self.eval_runs, n_args=3))
+        tot = self._eval_jit(carry["agent"], keys, params)
+        return self._finish_eval(tot, params)
+
+    def eval_runs(self, agents, keys, params):
+        """Totals (collisions, distance, steps) of ``eval_steps`` frozen steps per run."""
+
+        def start(key, agent, p):
+            return fresh_carry(self.env, jax.random.fold_in(key, 11), agent, p["sim_test"])
+
+        ev = jax.vmap(start, in_axes=(0, 0, self.p_ax))(keys, agents, params)
+
+        # count collisions/distance with an accumulator outside the trial records
+        def body(c, t):
+            st, tot = c
+            kt = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)
+            st2 = self.steps(st, kt, params, "sim_test", 1, False, False)
+            coll = st2["terminal"] & ~st["done"]
+            dist = st2["acc"]["dist"] - jnp.where(st["done"], 0.0, st["acc"]["dist"])
+            tot = {
+                "collisions": tot["collisions"] + coll.astype(jnp.float32),
+                "distance": tot["distance"] + jnp.maximum(dist, 0.0),
+                "steps": tot["steps"] + (~st["done"]).astype(jnp.float32),
+            }
+            return (st2, tot), None
+
+        z = jnp.zeros(keys.shape[0], jnp.float32)
+        (_, tot), _ = jax.lax.scan(
+            body, (ev, {"collisions": z, "distance": z, "steps": z}), jnp.arange(self.st.eval_steps)
+        )
+        return tot
+
+    def _finish_eval(self, tot, params):
+        tot = {k: np.asarray(v) for k, v in tot.items()}
+        dt = np.asarray(params["sim_test"].dt)  # a scalar, or per run in a sweep
+        tot["speed"] = tot["distance"] / np.maximum(tot["steps"] * dt, 1e-9)
+        tot["collisions_per_100m"] = 100.0 * tot["collisions"] / np.maximum(tot["distance"], 1.0)
+        crit = params["criterion"]
+        tot["meets"] = (tot["speed"] >= np.asarray(crit["speed"])) & (
+            tot["collisions_per_100m"] <= np.asarray(crit["collisions_per_100m"])
+        )
+        return tot
+
+    def trajectory(self, agent, params, sim_key: str, key, n_steps: int, learn: bool):
+        """Poses and collision flags of one robot driven by ``agent`` (a single seed's
+        AgentState) for ``n_steps`` steps in ``params[sim_key]``'s world (host arrays)."""
+        c = jax.tree.map(
+            lambda x: x[None],
+            fresh_carry(self.env, jax.random.fold_in(key, 3), agent, params[sim_key]),
+        )
+        keys = key[None]
+
+        @jax.jit
+        def run(c):
+            def body(c, t):
+                kt = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)
+                c2 = self.steps(c, kt, params, sim_key, 1, learn, False)
+                return c2, (c2["sim"].pose[0], c2["terminal"][0])
+
+            return jax.lax.scan(body, c, jnp.arange(n_steps))[1]
+
+        poses, coll = run(c)
+        return np.asarray(poses), np.asarray(coll)

@@ -1,0 +1,198 @@
+"""What a run's results say: the arrays of the results dataset, the JSON summary, provenance.
+
+**"Learned"** (our criterion **[decision]**): at an evaluation in the test world, with learning
+frozen, the robot drives with a mean forward speed of at least ``criterion.speed`` m/s *and* at
+most ``criterion.collisions_per_100m`` collisions per 100 m travelled. Standing still and
+spinning in place move (almost) no distance, so they fail the speed term; driving into walls
+fails the collision term. ``trials_to_criterion`` is the training-trial count at the first
+evaluation that meets it; ``learned`` is whether the run's *final* evaluation meets it.
+
+[decision] A run's evaluations end with the first one after it completed its trials; the later
+ones (made while other runs of the batch finish) are dropped (NaN, -1, False), so a run's
+results do not depend on which runs share its batch. Its controller is frozen by then. The
+progress line of the driver counts with the same rule (:func:`criterion_counts`).
+"""
+
+from __future__ import annotations
+
+import platform
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from dcsjax.results import pad_last_axis
+from dcsjax.stats import wilson_interval
+from experiments.avoidance.program import EVAL_VARS, TRIAL_VARS
+
+VAR_ATTRS = {
+    "collided": {"description": "trial ended by a collision (1) or the time limit (0)"},
+    "steps": {"description": "controller steps in the trial"},
+    "reinforcement": {"description": "summed reinforcement r(t) (eqs. 17-18, -100 at collision)"},
+    "td_error": {"description": "mean squared TD error over the trial"},
+    "units": {"description": "DCS units at the end of the trial"},
+    "distance": {"description": "distance travelled in the trial (m)", "units": "m"},
+    "speed": {"description": "mean commanded forward velocity executed (m/s)", "units": "m/s"},
+    "sigma_v": {"description": "mean certainty sigma of the forward velocity"},
+    "sigma_w": {"description": "mean certainty sigma of the turn rate"},
+    "max_trapped_run": {"description": "longest run of consecutive trials of <= 2 steps"},
+}
+
+
+def _eval_table(evals: list[dict], n_seeds: int, trials: int):
+    """``(eval_trials[seed, eval], keep[seed, eval], last[seed])``: the trial counts at each
+    evaluation, which evaluations count for each run, and each run's last counted one."""
+    n_e = len(evals)
+    at = np.array([e["trials"] for e in evals], np.int64).T.reshape(n_seeds, n_e)
+    finished = at >= trials
+    last = np.where(finished.any(1), finished.argmax(1), n_e - 1)
+    keep = np.arange(n_e)[None, :] <= last[:, None]
+    return at, keep, last
+
+
+def criterion_counts(evals: list[dict], trials: int) -> tuple[int, int]:
+    """Seeds that meet the criterion at their last counted evaluation, and at any counted
+    evaluation (the summary's ``fraction_learned`` and ``fraction_ever_met_criterion`` times
+    the number of seeds)."""
+    if not evals or "meets" not in evals[0]:
+        return 0, 0
+    n = len(evals[0]["trials"])
+    _, keep, last = _eval_table(evals, n, trials)
+    meets = np.array([e["meets"] for e in evals], bool).T.reshape(n, len(evals)) & keep
+    return int(meets[np.arange(n), last].sum()), int(meets.any(1).sum())
+
+
+def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
+    """Arrays (with dims) for the results dataset, their description, and a JSON summary."""
+    trials = cfg["run"]["trials"]
+    c = run["carry"]
+    evals = run["evals"]
+    n = int(np.asarray(c["trial"]).shape[0])
+    arrays: dict[str, np.ndarray] = {}
+    dims: dict[str, list[str]] = {}
+    for k in TRIAL_VARS:
+        arrays[k] = np.asarray(c["buffer"][k], np.float32)
+        dims[k] = ["seed", "trial"]
+    arrays["seed"] = np.arange(n)
+    arrays["trial"] = np.arange(trials)
+    ev_keys = [k for k in EVAL_VARS if evals and k in evals[0]]
+    n_e = len(evals)
+    arrays["eval"] = np.arange(n_e)
+    for k in ("seed", "trial", "eval"):
+        dims[k] = [k]
+    at, keep, last = _eval_table(evals, n, trials)
+    arrays["eval_trials"] = np.where(keep, at, -1)
+    dims["eval_trials"] = ["seed", "eval"]
+    for k in ev_keys:
+        x = np.array([e[k] for e in evals]).T.reshape(n, n_e)
+        missing = pad_last_axis(x[:, :0], 1)  # NaN / False for this dtype
+        arrays[f"eval_{k}"] = np.where(keep, x, missing)
+        dims[f"eval_{k}"] = ["seed", "eval"]
+    meets = arrays.get("eval_meets", np.zeros((n, max(n_e, 1)), bool)).astype(bool)
+    idx = np.arange(n)
+    learned = meets[idx, last] if n_e else np.zeros(n, bool)
+    first = np.where(meets.any(1), meets.argmax(1), -1)
+    ttc = np.where(first >= 0, arrays["eval_trials"][idx, first], -1)
+    agent = c["agent"]
+    diverged = np.asarray(agent.diverged)
+    trapped = trapped_runs(arrays["steps"])
+    per_seed = {
+        "learned": learned,
+        "trials_to_criterion": ttc.astype(np.int64),
+        "diverged": diverged,
+        "diverged_at_step": np.asarray(agent.diverged_at).astype(np.int64),
+        "final_units": np.asarray(agent.net.n_units).astype(np.int64),
+        "trials_done": np.asarray(c["trial"]).astype(np.int64),
+        "max_trapped_run": trapped,
+    }
+    for k, v in per_seed.items():
+        arrays[k] = v
+        dims[k] = ["seed"]
+    lo, hi = wilson_interval(int(learned.sum()), n)
+    dlo, dhi = wilson_interval(int(diverged.sum()), n)
+    t_ok = ttc[ttc >= 0]
+    final = lambda name: float(np.median(arrays[name][idx, last])) if n_e else None  # noqa: E731
+    summary = {
+        "seeds": n,
+        "trials": trials,
+        "fraction_learned": float(learned.mean()),
+        "fraction_learned_wilson95": [lo, hi],
+        "fraction_ever_met_criterion": float((first >= 0).mean()),
+        "trials_to_criterion_quartiles": (
+            np.percentile(t_ok, [25, 50, 75]).tolist() if t_ok.size else None
+        ),
+        "fraction_diverged": float(diverged.mean()),
+        "fraction_diverged_wilson95": [dlo, dhi],
+        "final_units_median": float(np.median(per_seed["final_units"])),
+        "final_units_max": int(per_seed["final_units"].max()),
+        "seeds_with_trapped_run_ge_20": int((trapped >= 20).sum()),
+        "final_eval_speed_median": final("eval_speed"),
+        "final_eval_collisions_per_100m_median": final("eval_collisions_per_100m"),
+        "wall_seconds": run["wall_seconds"],
+    }
+    crit = cfg["criterion"]
+    attrs = {
+        "criterion": (
+            f"learned: at a frozen evaluation in the test world, mean speed >= "
+            f"{crit['speed']} m/s and <= {crit['collisions_per_100m']} collisions per 100 m"
+        ),
+    }
+    meta = {"dims": dims, "coords": ["seed", "trial", "eval"], "attrs": attrs}
+    meta["var_attrs"] = VAR_ATTRS
+    return arrays, meta, summary
+
+
+def trapped_runs(steps: np.ndarray, short: int = 2) -> np.ndarray:
+    """Per seed, the longest run of consecutive trials with at most ``short`` steps (a robot
+    trapped by the simulator, DESIGN §5)."""
+    out = np.zeros(steps.shape[0], np.int64)
+    for i, row in enumerate(steps):
+        best = cur = 0
+        for s in row:
+            if np.isfinite(s) and s <= short:
+                cur += 1
+                best = max(best, cur)
+            else:
+                cur = 0
+        out[i] = best
+    return out
+
+
+def _git(*args: str) -> str:
+    here = Path(__file__).resolve().parent
+    return subprocess.run(
+        ["git", *args], capture_output=True, text=True, timeout=5, cwd=here
+    ).stdout.strip()
+
+
+def provenance(argv: list[str], program: str = "python -m experiments.avoidance") -> dict:
+    """Package version, the code's git commit (``unknown`` outside a checkout), JAX version,
+    Python, machine, devices and the command line."""
+    import jax
+
+    import dcsjax
+
+    try:
+        commit = _git("rev-parse", "HEAD") or "unknown"
+        dirty = bool(_git("status", "--porcelain", "--untracked-files=no"))
+    except Exception:
+        commit, dirty = "unknown", False
+    return {
+        "dcsjax_version": dcsjax.__version__,
+        "git_commit": commit + ("-dirty" if dirty else ""),
+        "jax_version": jax.__version__,
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "devices": [str(d) for d in jax.devices()],
+        "command": " ".join([program, *argv]),
+    }
+
+
+def final_collision_rate(ds, last: int = 500):
+    """Per run, the collision rate over its last ``last`` reached trials (a metric for
+    :mod:`dcsjax.plots`, e.g. ``plots.sensitivity(ds, "beta_mu", final_collision_rate)``)."""
+    from dcsjax.plots import final_mean
+
+    out = final_mean(ds, "collided", last).rename("final_collision_rate")
+    out.attrs = {"long_name": f"collision rate, last {last} trials"}
+    return out

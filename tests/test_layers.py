@@ -1,0 +1,203 @@
+"""The layers run one way: ``dcsjax`` (the DCS library) ← ``sim`` (the environment) ← the
+experiment library ``experiments.avoidance`` ← the command-line programs in ``experiments/``.
+
+Checked on the source (every import statement of every module, at any depth) and on a fresh
+interpreter; and the installed package works outside the checkout."""
+
+from __future__ import annotations
+
+import ast
+import os
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("dcsjax", "sim", "experiments")
+
+
+def layer(module: str) -> int:
+    """0: dcsjax, 1: sim, 2: the experiment library, 3: a command-line program."""
+    top = module.split(".")[0]
+    if top == "dcsjax":
+        return 0
+    if top == "sim":
+        return 1
+    if module == "experiments.avoidance" or module.startswith("experiments.avoidance."):
+        return 2
+    return 3
+
+
+def modules():
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            rel = path.relative_to(ROOT).with_suffix("")
+            parts = list(rel.parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            yield ".".join(parts), path
+
+
+def project_imports(name: str, path: Path):
+    """``(imported module, imported names, line)`` for every import of a project module."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] in PACKAGES:
+                    yield a.name, [], node.lineno
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            if mod.split(".")[0] in PACKAGES:
+                yield mod, [a.name for a in node.names], node.lineno
+
+
+ALL = list(modules())
+
+
+def test_the_checker_sees_every_layer():
+    layers = {layer(n) for n, _ in ALL}
+    assert layers == {0, 1, 2, 3}
+    assert layer("experiments.avoidance.cli") == 2 and layer("experiments.sweep") == 3
+
+
+@pytest.mark.parametrize("name, path", ALL, ids=[n for n, _ in ALL])
+def test_no_module_imports_a_layer_above_it_or_a_private_name(name, path):
+    own = layer(name)
+    for mod, names, line in project_imports(name, path):
+        where = f"{path.relative_to(ROOT)}:{line} imports {mod}"
+        target = layer(mod)
+        if own == 3:  # a command-line program uses the libraries, not another program
+            assert target < 3 or mod == "experiments", where
+        else:
+            assert target <= own, where
+        if own == 1 and target == 0:  # the environment needs only these of the DCS library
+            assert mod in ("dcsjax.validation", "dcsjax.batching"), where
+        privates = [n for n in names if n.startswith("_") and n != "__version__"]
+        same_module = mod == name
+        assert same_module or not privates, f"{where}: private names {privates}"
+
+
+def test_no_private_attribute_of_another_module_is_used():
+    """``module._name`` or ``obj._method`` of another module's object: only ``self._x`` and a
+    module's own names; ``jax``'s ``_cache_size`` is the one outside private accepted."""
+    allowed = {"_cache_size", "_replace", "_asdict", "_fields", "__version__"}
+    bad = []
+    for _, path in ALL:
+        tree = ast.parse(path.read_text())
+        own = {  # names the module defines itself (its classes' private methods included)
+            n.name
+            for n in ast.walk(tree)
+            if isinstance(n, ast.FunctionDef | ast.ClassDef | ast.AsyncFunctionDef)
+        } | {
+            t.id
+            for n in ast.walk(tree)
+            if isinstance(n, ast.Assign)
+            for t in n.targets
+            if isinstance(t, ast.Name)
+        }
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and node.attr.startswith("_"):
+                if node.attr.startswith("__") or node.attr in allowed or node.attr in own:
+                    continue
+                base = node.value
+                if isinstance(base, ast.Name) and base.id in ("self", "cls"):
+                    continue
+                if isinstance(base, ast.Call) and getattr(base.func, "id", "") == "type":
+                    continue  # type(obj)._RANGES: a class's own table
+                bad.append(f"{path.relative_to(ROOT)}:{node.lineno} .{node.attr}")
+    assert not bad, bad
+
+
+def test_importing_the_library_loads_neither_the_environment_nor_the_experiment():
+    code = (
+        "import sys, dcsjax; "
+        "bad = [m for m in sys.modules if m.split('.')[0] in ('sim', 'experiments')]; "
+        "assert not bad, bad; "
+        "import sim; "
+        "assert not [m for m in sys.modules if m.startswith('experiments')]; "
+        "assert 'gymnax' not in sys.modules"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+
+
+def test_the_public_api():
+    import dcsjax
+    import experiments.avoidance as A
+
+    for name in ("ReinforceDCS", "ReinforceParams", "stats", "results", "DCSParams", "network"):
+        assert name in dcsjax.__all__ and hasattr(dcsjax, name), name
+    for name in ("train", "evaluate", "load", "load_agent", "resolve_config", "DEFAULTS"):
+        assert name in A.__all__ and hasattr(A, name), name
+
+
+def _site_packages(env: Path) -> Path:
+    return next((env / "lib").glob("python*/site-packages"))
+
+
+@pytest.mark.slow
+def test_installed_package_runs_outside_the_checkout(tmp_path):
+    """``pip install .`` (a wheel, no editable link) into a fresh venv; from a directory
+    outside the checkout the experiment, the sweep and the summary run as console scripts and
+    as ``python -m``, and they import the installed copy, not the checkout."""
+    here = Path(sys.executable).parent
+    wheels = tmp_path / "wheels"
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--quiet",
+            "-w",
+            str(wheels),
+            str(ROOT),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr
+    env = tmp_path / "venv"
+    venv.EnvBuilder(with_pip=True).create(env)
+    # the dependencies: this interpreter's site-packages (a path entry: its .pth files, such
+    # as an editable install of this checkout, are not processed)
+    deps = Path(next(p for p in sys.path if p.endswith("site-packages")))
+    (_site_packages(env) / "deps.pth").write_text(f"{deps}\n")
+    wheel = next(wheels.glob("dcsjax-*.whl"))
+    pip = [str(env / "bin" / "python"), "-m", "pip", "install", "--no-deps", "--quiet"]
+    r = subprocess.run([*pip, str(wheel)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    clean = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    clean["PATH"] = f"{env / 'bin'}{os.pathsep}{here}{os.pathsep}{clean.get('PATH', '')}"
+
+    def run(*cmd):
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=work, env=clean, timeout=600)
+        assert r.returncode == 0, (cmd, r.stdout[-2000:], r.stderr[-2000:])
+        return r.stdout
+
+    py = str(env / "bin" / "python")
+    where = run(py, "-c", "import experiments.avoidance as A, sim; print(A.__file__, sim.__file__)")
+    assert str(ROOT) not in where and str(_site_packages(env)) in where, where
+    small = ["--seeds", "2", "--trials", "3", "--chunk-steps", "60", "--eval-steps", "20"]
+    run(str(env / "bin" / "dcsjax-avoidance"), *small, "--no-plots", "--out", "run")
+    assert (work / "run" / "results.npz").exists() and (work / "run" / "summary.json").exists()
+    table = run(str(env / "bin" / "dcsjax-summarize"), "run")
+    assert "| 2 × 3 |" in table
+    plan = run(py, "-m", "experiments.sweep", *small, "--grid", "beta_mu=1e-4,2e-4", "--dry-run")
+    assert "grid beta_mu[2] = 2 points" in plan
+    text = run(py, "-m", "experiments.avoidance", "--explain", "0", "--out", "run")
+    assert text.startswith("seed 0:")
