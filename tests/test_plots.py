@@ -17,6 +17,7 @@ import pytest  # noqa: E402
 import xarray as xr  # noqa: E402
 
 from dcsjax import plots  # noqa: E402
+from dcsjax.plots.metrics import bootstrap_interval  # noqa: E402
 from dcsjax.stats import wilson_interval  # noqa: E402
 from dcsjax.validation import ConfigError  # noqa: E402
 
@@ -131,12 +132,12 @@ def test_final_mean_uses_each_runs_last_reached_trials():
 
 def test_bootstrap_ci_is_seeded_and_handles_censoring():
     v = np.arange(1.0, 41.0)
-    assert plots._ci(v, 3) == plots._ci(v, 3)
-    lo, hi = plots._ci(v, 3)
+    assert bootstrap_interval(v, 3) == bootstrap_interval(v, 3)
+    lo, hi = bootstrap_interval(v, 3)
     assert lo < np.median(v) < hi
-    lo, hi = plots._ci(np.r_[v[:10], np.full(30, np.inf)], 0)
+    lo, hi = bootstrap_interval(np.r_[v[:10], np.full(30, np.inf)], 0)
     assert lo == np.inf and hi == np.inf  # median not reached in (almost) any resample
-    lo, hi = plots._ci(np.r_[v, np.full(5, np.inf)], 0)
+    lo, hi = bootstrap_interval(np.r_[v, np.full(5, np.inf)], 0)
     assert np.isfinite(lo) and not np.isnan(hi)
 
 
@@ -297,7 +298,7 @@ def test_learning_curves_pooling_and_limits(ds):
     assert len(_series(plots.learning_curves(ds, "collided", max_lines=12), "quantile")) == 12
     with pytest.raises(ConfigError, match=r"beta_sigma = 0.25 is not on the grid"):
         plots.learning_curves(ds, "collided", where={"beta_sigma": 0.25})
-    single = plots.learning_curves(make_single())
+    single = plots.learning_curves(make_single(), "collided")
     assert [ln.get_label() for ln in _series(single, "quantile")] == ["all seeds (n=20)"]
 
 
