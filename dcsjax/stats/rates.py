@@ -1,0 +1,89 @@
+"""Binomial rates (fraction learned, fraction diverged): :func:`rate`, with the Wilson
+(:func:`wilson_interval`) or Clopper--Pearson (:func:`clopper_pearson_interval`) interval."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats as _st
+
+from dcsjax.stats.common import NAN_POLICIES, Estimate, as_array, check_confidence, nan_check, need
+from dcsjax.validation import ConfigError, check_choice, check_int, check_real
+
+__all__ = ["clopper_pearson_interval", "rate", "wilson_interval"]
+
+
+_RATE_METHODS = ("wilson", "clopper-pearson")
+
+
+def _counts(k, n, k_name: str = "k") -> tuple[int, int]:
+    def as_int(name, v):
+        if isinstance(v, float | np.floating) and float(v).is_integer():
+            v = int(v)  # e.g. a sum of a float 0/1 array
+        return check_int(name, v)
+
+    n = as_int("n", n)
+    if n < 1:
+        raise ConfigError(f"n = {n} is out of range: must be an integer >= 1")
+    k = as_int(k_name, k)
+    if not 0 <= k <= n:
+        raise ConfigError(f"{k_name} = {k} is out of range: must be an integer in [0, n={n}]")
+    return k, n
+
+
+def wilson_interval(successes, n, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval for a binomial rate ``successes / n``."""
+    check_real("confidence", confidence, lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+    k, n = _counts(successes, n, "successes")
+    z = _st.norm.ppf(0.5 + confidence / 2)
+    p = k / n
+    den = 1 + z**2 / n
+    center = (p + z**2 / (2 * n)) / den
+    half = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / den
+    return max(0.0, center - half), min(1.0, center + half)
+
+
+def clopper_pearson_interval(k, n, confidence: float = 0.95) -> tuple[float, float]:
+    """Clopper--Pearson ("exact") interval for a binomial rate ``k / n``:
+    ``[Beta^-1(alpha/2; k, n-k+1), Beta^-1(1-alpha/2; k+1, n-k)]``, with 0 for ``k = 0`` and
+    1 for ``k = n``. Conservative (coverage >= confidence)."""
+    confidence = check_confidence(confidence)
+    k, n = _counts(k, n)
+    alpha = 1.0 - confidence
+    low = 0.0 if k == 0 else float(_st.beta.ppf(alpha / 2, k, n - k + 1))
+    high = 1.0 if k == n else float(_st.beta.ppf(1 - alpha / 2, k + 1, n - k))
+    return low, high
+
+
+def rate(
+    k_or_bool_array,
+    n=None,
+    method: str = "wilson",
+    confidence: float = 0.95,
+    nan_policy: str = "raise",
+) -> Estimate:
+    """A rate (fraction learned, fraction diverged) with a Wilson (default) or
+    Clopper--Pearson interval.
+
+    Either a count ``k`` with ``n``, or (``n=None``) an array of outcomes per seed: booleans
+    or 0/1 numbers (NaN per ``nan_policy``).
+    """
+    check_choice("method", method, _RATE_METHODS)
+    confidence = check_confidence(confidence)
+    check_choice("nan_policy", nan_policy, NAN_POLICIES)
+    if n is None:
+        arr = np.asarray(k_or_bool_array)
+        if arr.ndim == 0:
+            raise ConfigError(
+                "rate: pass n together with a count k, or an array of outcomes (one per seed)"
+            )
+        arr = as_array("outcomes", arr)
+        arr = arr[~nan_check("outcomes", arr, nan_policy)]
+        need("outcomes", arr.size, at_least=1)
+        if not np.all((arr == 0) | (arr == 1)):
+            raise ConfigError("outcomes must be booleans or 0/1 values (one per seed)")
+        k, n = int(arr.sum()), int(arr.size)
+    else:
+        k, n = _counts(k_or_bool_array, n)
+    f = wilson_interval if method == "wilson" else clopper_pearson_interval
+    low, high = f(k, n, confidence)
+    return Estimate(k / n, float(low), float(high), confidence, method, n)
