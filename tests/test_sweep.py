@@ -24,6 +24,7 @@ from dcsjax.validation import ConfigError
 from experiments import avoidance as A
 from experiments import sweep as S
 from experiments.avoidance import driver
+from experiments.avoidance import grid as G
 from experiments.avoidance import sweep as SW
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -165,7 +166,7 @@ def test_changing_grid_values_does_not_recompile(full, tmp_path):
     plan = SW.make_plan(base, SW.parse_grid(["beta_mu=1e-4,3e-4", "sonar=realistic,ideal"]))
     job = SW.jobs(plan, tmp_path)[0]
     prog = A.get_program(job.st)
-    fn = next(iter(prog._chunks.values()))  # compiled by the `full` sweep
+    fn = prog.compiled_chunks[0]  # compiled by the `full` sweep
     before = fn._cache_size()
     plan2 = SW.make_plan(base, SW.parse_grid(["beta_mu=2e-3,5e-3", "noise=0.0,0.1"]))
     job2 = SW.jobs(plan2, tmp_path)[0]
@@ -212,7 +213,7 @@ def test_cli_error_is_one_line_and_leaves_results_alone(full, tmp_path, capsys):
 
 
 def test_logspace_and_dry_run(capsys):
-    ax = SW.parse_axis("reinforce.beta_sigma=logspace:-4:-2:5")
+    ax = G.parse_axis("reinforce.beta_sigma=logspace:-4:-2:5")
     assert ax.name == "beta_sigma" and ax.section == "reinforce"
     np.testing.assert_allclose(ax.values, [1e-4, 10**-3.5, 1e-3, 10**-2.5, 1e-2], rtol=1e-5)
     assert S.main([*BASE, *GRID, "--dry-run"]) == 0

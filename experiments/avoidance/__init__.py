@@ -27,6 +27,9 @@ installed ``dcsjax-avoidance``). One concern per module:
 * :mod:`~experiments.avoidance.outdir` — the results directory and its lock;
 * :mod:`~experiments.avoidance.sweep` — grids of traced parameters as one program;
 * :mod:`~experiments.avoidance.reference` — the training loop in plain NumPy (a baseline);
+* :mod:`~experiments.avoidance.bench`, :mod:`~experiments.avoidance.step_profile` — the
+  training-step benchmark's measurements and where a step's time goes;
+* :mod:`~experiments.avoidance.grid` — the axes and points of a sweep's grid;
 * :mod:`~experiments.avoidance.api` — ``train``, ``evaluate``;
 * :mod:`~experiments.avoidance.cli` — the command line.
 """

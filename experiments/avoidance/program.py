@@ -122,6 +122,12 @@ class Program:
             self._chunks[k] = jax.jit(self._sharded(f, n_args=3))
         return self._chunks[k](carry, keys, params)
 
+    @property
+    def compiled_chunks(self) -> tuple:
+        """The jitted chunk functions made so far (one per static choice of :meth:`chunk`),
+        e.g. to check their jit caches: a new traced value must not add an entry."""
+        return tuple(self._chunks.values())
+
     # ---- state ------------------------------------------------------------------------------
 
     def init_runs(self, seed_keys, params):

@@ -1,0 +1,343 @@
+"""The training-step benchmark's measurements (the command line:
+``python -m experiments.bench_train``; the per-piece profile of a step:
+:mod:`experiments.avoidance.step_profile`).
+
+**What is timed.** For each seed count the avoidance program is built from the public pieces
+of :mod:`experiments.avoidance` (``resolve_config`` → ``static_of`` → ``get_program``,
+``build_params``, ``seed_keys``, ``Program.init``) and ``Program.chunk(carry, keys, params,
+"sim_train", n_steps=..., learn=True, record=True)`` is called exactly as ``train()`` calls
+it, each call continuing from the carry of the one before (the networks grow as in training).
+
+* ``first_call_s``: the first call (trace + lower + XLA compile + one chunk); ``trace_s``,
+  ``lower_s`` and ``compile_s`` are the durations JAX itself logs for the chunk's program
+  (``jax_log_compiles``, captured by a logging handler); ``compile_estimate_s`` is
+  ``first_call_s`` minus the median warm chunk.
+* Warm chunks: ``--repeats`` further calls, each timed with ``block_until_ready``;
+  ``agent_steps_per_s = seeds × steps / seconds_median`` (median over the repeats), and
+  ``steps_per_s_per_seed = steps / seconds_median``.
+* Recompilation: one more chunk with other hyper-parameter *values* (``beta_mu`` doubled,
+  through ``build_params`` of a modified config). Compilations are counted two ways: the
+  ``Compiling jit(...)`` log records naming the chunk function, and the jit cache size of the
+  chunk function (``_cache_size()``, where this JAX and ``Program`` expose it). Both must stay
+  unchanged: the design (DESIGN §2) promises that changing a traced value never recompiles.
+* State: ``nbytes`` of every leaf of the carry, divided by the seeds; also its ``agent`` part
+  (dominated by the N×N lateral matrix) and its per-trial ``buffer`` (O(trials): keep
+  ``--trials`` small to keep it small), and the rest (``sim``, accumulators).
+* ``peak_rss_bytes``: ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` after the row: the peak
+  of the *whole process* so far (monotone over the rows, and includes JAX itself).
+* NumPy: :func:`experiments.avoidance.reference.numpy_training_loop` — the same work per step
+  for one seed in plain NumPy/Python loops (float64) — in the same process, with the same
+  parameters;
+  ``ratio_to_numpy`` = JAX agent-steps/s ÷ NumPy steps/s.
+
+**End to end** (``--end-to-end``): ``python -m experiments.avoidance --seeds 256 --trials 1000
+--no-plots --out <tmp>`` (evaluation as default) in a subprocess; its wall time (imports,
+compile, training, evaluations, result files) and its own summary's ``wall_seconds``.
+
+Timings depend on what else runs on the machine: the JSON records the load average.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import logging
+import os
+import platform
+import re
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from experiments.avoidance.build import build_params
+from experiments.avoidance.config import resolve_config, static_of
+from experiments.avoidance.driver import chunk_keys, seed_keys
+from experiments.avoidance.program import get_program
+from experiments.avoidance.reference import numpy_training_loop
+from experiments.avoidance.summary import provenance
+
+# [decision] default steps per timed chunk: 2000, but at most ~256k agent-steps per chunk
+# (at least 100 steps), so the default run of all seed counts finishes in a few minutes
+AGENT_STEP_BUDGET = 256_000
+REPO = Path(__file__).resolve().parents[2]  # the checkout (or site-packages, when installed)
+
+
+# ---------------------------------------------------------------------------------------------
+# Compilation counting (jax_log_compiles captured by a logging handler)
+# ---------------------------------------------------------------------------------------------
+
+_RE_TRACE = re.compile(r"Finished tracing \+ transforming (\S+) .* in ([0-9.eE+-]+) sec")
+_RE_TRACE2 = re.compile(r"Finished tracing (\S+) for \S+ in ([0-9.eE+-]+) sec")
+_RE_LOWER = re.compile(r"Finished jaxpr to MLIR module conversion jit\((.+?)\) in ([0-9.eE+-]+)")
+_RE_XLA = re.compile(r"Finished XLA compilation of jit\((.+?)\) in ([0-9.eE+-]+) sec")
+_RE_COMPILING = re.compile(r"Compiling jit\((.+?)\)")
+
+
+class CompileLog(logging.Handler):
+    """Collects JAX's compile log records while active (``jax_log_compiles``)."""
+
+    def __init__(self):
+        super().__init__(level=logging.DEBUG)
+        self.records: list[str] = []
+
+    def emit(self, record):
+        self.records.append(record.getMessage())
+
+    def mark(self) -> int:
+        return len(self.records)
+
+    def summary(self, start: int = 0, name: str = "steps") -> dict:
+        """Compilations and logged durations of the functions whose name contains ``name``
+        among the records since ``start``."""
+        out = {"compilations": 0, "trace_s": 0.0, "lower_s": 0.0, "compile_s": 0.0}
+        for msg in self.records[start:]:
+            m = _RE_COMPILING.search(msg)
+            if m and name in m.group(1):
+                out["compilations"] += 1
+            for rx, key in (
+                (_RE_TRACE, "trace_s"),
+                (_RE_TRACE2, "trace_s"),
+                (_RE_LOWER, "lower_s"),
+                (_RE_XLA, "compile_s"),
+            ):
+                m = rx.search(msg)
+                if m and name in m.group(1):
+                    out[key] += float(m.group(2))
+        return out
+
+
+@contextlib.contextmanager
+def compile_logging():
+    handler = CompileLog()
+    logger = logging.getLogger("jax")
+    old_flag = jax.config.jax_log_compiles
+    logger.addHandler(handler)  # the records are WARNING level: they pass the default level
+    jax.config.update("jax_log_compiles", True)
+    try:
+        yield handler
+    finally:
+        jax.config.update("jax_log_compiles", old_flag)
+        logger.removeHandler(handler)
+
+
+def chunk_cache_size(prog) -> int | None:
+    """Total jit-cache entries of the program's compiled chunk functions."""
+    sizes = [f._cache_size() for f in prog.compiled_chunks if hasattr(f, "_cache_size")]
+    return int(sum(sizes)) if sizes else None
+
+
+# ---------------------------------------------------------------------------------------------
+# Helpers
+# ---------------------------------------------------------------------------------------------
+
+
+def tree_nbytes(tree) -> int:
+    """Sum of ``nbytes`` over the leaves of ``tree``."""
+    return int(
+        sum(
+            x.nbytes if hasattr(x, "nbytes") else np.asarray(x).nbytes
+            for x in jax.tree.leaves(tree)
+        )
+    )
+
+
+def peak_rss_bytes() -> int:
+    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return int(r if sys.platform == "darwin" else r * 1024)  # Linux reports KiB
+
+
+def default_steps(n_seeds: int) -> int:
+    """Steps per timed chunk when not given: 2000, at most ``AGENT_STEP_BUDGET`` agent-steps,
+    at least 100."""
+    return int(min(2000, max(100, AGENT_STEP_BUDGET // n_seeds)))
+
+
+def make_config(n_seeds: int, n_steps: int, trials: int, sets=()):
+    """The benchmark's configuration: defaults, ``sets`` (``KEY=VALUE``) and the sizes."""
+    return resolve_config(None, list(sets), seeds=n_seeds, trials=trials, chunk_steps=n_steps)
+
+
+def machine_info(command: str) -> dict:
+    """Where and how the benchmark ran; ``command``: the command line as the JSON shows it."""
+    prov = provenance([])
+    try:
+        load = list(os.getloadavg())
+    except OSError:
+        load = None
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+        "cpu_count": os.cpu_count(),
+        "load_average_1_5_15min": load,
+        "jax_version": jax.__version__,
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()],
+        "git_commit": prov["git_commit"],
+        "dcsjax_version": prov["dcsjax_version"],
+        "command": command,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# JAX: one seed count
+# ---------------------------------------------------------------------------------------------
+
+
+def bench_jax(
+    n_seeds: int, n_steps: int, repeats: int, trials: int, sets=(), log=None, devices: int = 1
+) -> dict:
+    """Time ``Program.chunk`` for ``n_seeds`` seeds (see the module docstring), split over
+    ``devices`` local devices as ``train()`` splits them (``jax.shard_map``)."""
+    cfg = make_config(n_seeds, n_steps, trials, sets)
+    st = dataclasses.replace(static_of(cfg), n_devices=devices)
+    prog = get_program(st)
+    params = build_params(cfg)
+    skeys = seed_keys(cfg["run"]["root_seed"], st.n_seeds)
+
+    def chunk(carry, i, p):
+        return prog.chunk(
+            carry,
+            chunk_keys(skeys, i),
+            p,
+            "sim_train",
+            n_steps=st.chunk_steps,
+            learn=True,
+            record=True,
+        )
+
+    with compile_logging() as clog:
+        carry = jax.block_until_ready(prog.init(skeys, params))
+        m0 = clog.mark()
+        t0 = time.perf_counter()
+        carry = jax.block_until_ready(chunk(carry, 0, params))
+        first = time.perf_counter() - t0
+        comp = clog.summary(m0)
+        times = []
+        for r in range(repeats):
+            t0 = time.perf_counter()
+            carry = jax.block_until_ready(chunk(carry, 1 + r, params))
+            times.append(time.perf_counter() - t0)
+        # other hyper-parameter values, same static configuration: must not recompile
+        sets2 = [*sets, f"beta_mu={2.0 * cfg['reinforce']['beta_mu']!r}"]
+        cfg2 = make_config(n_seeds, n_steps, trials, sets2)
+        assert dataclasses.replace(static_of(cfg2), n_devices=devices) == st
+        params2 = build_params(cfg2)
+        cache0 = chunk_cache_size(prog)
+        m1 = clog.mark()
+        t0 = time.perf_counter()
+        carry = jax.block_until_ready(chunk(carry, 1 + repeats, params2))
+        changed_s = time.perf_counter() - t0
+        comp2 = clog.summary(m1)
+        cache1 = chunk_cache_size(prog)
+    med = statistics.median(times)
+    trial_ends = int(np.asarray(carry["trial"]).sum())
+    total = tree_nbytes(carry)
+    agent_b, buf_b = tree_nbytes(carry["agent"]), tree_nbytes(carry["buffer"])
+    row = {
+        "seeds": n_seeds,
+        "devices": devices,
+        "steps": st.chunk_steps,
+        "repeats": repeats,
+        "seconds": times,
+        "seconds_median": med,
+        "seconds_min": min(times),
+        "agent_steps_per_s": n_seeds * st.chunk_steps / med,
+        "steps_per_s_per_seed": st.chunk_steps / med,
+        "first_call_s": first,
+        "compile_estimate_s": first - med,
+        "compilations_first_call": comp["compilations"],
+        "trace_s": comp["trace_s"],
+        "lower_s": comp["lower_s"],
+        "compile_s": comp["compile_s"],
+        "changed_hyperparameters": {
+            "what": "beta_mu doubled (build_params of a modified config)",
+            "beta_mu": [float(params["agent"].beta_mu), float(params2["agent"].beta_mu)],
+            "seconds": changed_s,
+            "compilations_logged": comp2["compilations"],
+            "jit_cache_size_before": cache0,
+            "jit_cache_size_after": cache1,
+            "recompiled": bool(
+                comp2["compilations"] > 0 or (cache0 is not None and cache1 != cache0)
+            ),
+        },
+        "state_bytes_per_seed": total / n_seeds,
+        "agent_bytes_per_seed": agent_b / n_seeds,
+        "buffer_bytes_per_seed": buf_b / n_seeds,
+        "other_bytes_per_seed": (total - agent_b - buf_b) / n_seeds,
+        "trials_buffer_length": st.trials,
+        "n_max": st.n_max,
+        # trials completed (counted up to the buffer length) per agent-step
+        "trial_ends_per_agent_step": trial_ends / (n_seeds * st.chunk_steps * (repeats + 2)),
+        "peak_rss_bytes": peak_rss_bytes(),
+    }
+    if log:
+        log(
+            f"seeds {n_seeds:5d} x {st.chunk_steps} steps: {row['agent_steps_per_s']:,.0f} "
+            f"agent-steps/s, first call {first:.1f} s, recompiled for new values: "
+            f"{row['changed_hyperparameters']['recompiled']}"
+        )
+    return row
+
+
+def bench_numpy(n_steps: int, trials: int, sets=()) -> dict:
+    """The NumPy reference loop for one seed, ``n_steps`` steps, the same parameters."""
+    cfg = make_config(1, max(10, n_steps), trials, sets)
+    st = static_of(cfg)
+    out = numpy_training_loop(
+        n_steps, seed=0, params=build_params(cfg), n_max=st.n_max, kohonen_mode=st.kohonen
+    )
+    out["precision"] = "float64"
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# End to end
+# ---------------------------------------------------------------------------------------------
+
+
+def end_to_end(n_seeds: int, trials: int, sets=(), log=None) -> dict:
+    """``python -m experiments.avoidance`` in a subprocess, timed (see the module docstring)."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "experiments.avoidance",
+        "--seeds",
+        str(n_seeds),
+        "--trials",
+        str(trials),
+        "--no-plots",
+    ]
+    for s in sets:
+        cmd += ["--set", s]
+    with tempfile.TemporaryDirectory(prefix="bench_train_") as tmp:
+        cmd_run = [*cmd, "--out", str(Path(tmp) / "run")]
+        if log:
+            log("end to end: " + " ".join(cmd_run[1:]))
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd_run, cwd=REPO, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+    summary = None
+    text = proc.stdout
+    start = text.rfind("\n{")
+    if start >= 0 or text.startswith("{"):
+        with contextlib.suppress(json.JSONDecodeError):
+            summary = json.loads(text[start + 1 if start >= 0 else 0 :])
+    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return {
+        "command": " ".join(["python", *cmd[1:], "--out", "<tmp>"]),
+        "returncode": proc.returncode,
+        "wall_seconds": wall,
+        "train_wall_seconds": (summary or {}).get("wall_seconds"),
+        "fraction_learned": (summary or {}).get("fraction_learned"),
+        "child_peak_rss_bytes": int(child if sys.platform == "darwin" else child * 1024),
+        "stderr_tail": proc.stderr[-2000:] if proc.returncode else "",
+    }
