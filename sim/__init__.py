@@ -2,16 +2,12 @@
 
 from . import reward
 from .labmate import (
-    DEFAULT_MOUNTS,
     LabmateEnv,
-    SimConfig,
-    SimParams,
     SimState,
     arc_step,
     clearance,
     drive,
     in_contact,
-    make_params,
     orient,
     orient_pose,
     orient_where,
@@ -19,8 +15,8 @@ from .labmate import (
     sonar_distances,
     sonar_readings,
     step,
-    validate_params,
 )
+from .params import DEFAULT_MOUNTS, SimConfig, SimParams, make_params, validate_params
 from .reward import from_potentials, paper_reward, psi, reinforcement, zero_reward
 from .worlds import (
     World,

@@ -51,16 +51,8 @@ except ImportError as err:  # pragma: no cover - exercised by a test that hides 
 
 from dcsjax.validation import ConfigError, check_int
 
-from .labmate import (
-    LabmateEnv,
-    SimConfig,
-    SimParams,
-    SimState,
-    make_params,
-    orient,
-    orient_where,
-    validate_params,
-)
+from .labmate import LabmateEnv, SimState, orient, orient_where
+from .params import SimConfig, SimParams, make_params, validate_params
 from .reward import paper_reward
 from .worlds import World, fit_world, stack_worlds, training_world
 

@@ -29,7 +29,7 @@ from typing import Any
 from dcsjax.network import DCSParams
 from dcsjax.reinforce import ReinforceParams
 from dcsjax.validation import ConfigError, check_choice, check_int, check_real
-from sim.labmate import PARAM_RANGES as SIM_RANGES
+from sim.params import PARAM_RANGES as SIM_RANGES
 
 
 @dataclasses.dataclass(frozen=True)
