@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import itertools
 import json
 import math
 import time
@@ -52,13 +51,10 @@ from experiments.avoidance import driver
 from experiments.avoidance.build import build_params
 from experiments.avoidance.compare import markdown_table
 from experiments.avoidance.config import (
-    STATIC_KEYS,
     Static,
-    parse_value,
-    resolve_key,
     static_of,
-    validate_config,
 )
+from experiments.avoidance.grid import Axis, grid_configs, grid_specs, parse_grid, stack_params
 from experiments.avoidance.program import get_program
 from experiments.avoidance.summary import final_collision_rate, summarize
 
@@ -66,103 +62,6 @@ from experiments.avoidance.summary import final_collision_rate, summarize
 # axis: run one sweep per value
 # [decision] the scan's working set (carry in, carry out, temporaries) is about three carries
 MEMORY_FACTOR = 3.0
-
-
-@dataclasses.dataclass(frozen=True)
-class Axis:
-    name: str  # the dim name in the results dataset (the bare key where unique)
-    section: str
-    key: str
-    values: tuple
-
-    @property
-    def dotted(self) -> str:
-        return f"{self.section}.{self.key}"
-
-
-def _num(text: str, spec: str) -> float:
-    from dcsjax.validation import ConfigError
-
-    try:
-        return float(text)
-    except ValueError:
-        raise ConfigError(f"--grid {spec!r}: {text!r} is not a number") from None
-
-
-def parse_axis(spec: str) -> Axis:
-    """``key=v1,v2`` | ``key=logspace:a:b:n`` | ``key=linspace:a:b:n`` → :class:`Axis`."""
-    from dcsjax.validation import ConfigError
-
-    if "=" not in spec:
-        raise ConfigError(f"--grid {spec!r}: expected key=values, e.g. beta_mu=1e-3,3e-3")
-    key, text = (t.strip() for t in spec.split("=", 1))
-    sec, k = resolve_key(key)  # "did you mean" on unknown keys
-    if (sec, k) in STATIC_KEYS:
-        raise ConfigError(
-            f"--grid {sec}.{k}: this key fixes array shapes or the compiled program and cannot "
-            "be a grid axis; run one sweep per value"
-        )
-    if text.startswith(("logspace:", "linspace:")):
-        parts = text.split(":")
-        if len(parts) != 4:
-            raise ConfigError(f"--grid {spec!r}: expected {parts[0]}:start:stop:count")
-        a, b = _num(parts[1], spec), _num(parts[2], spec)
-        n = _num(parts[3], spec)
-        if n != int(n) or not 1 <= n <= 10_000:
-            raise ConfigError(f"--grid {spec!r}: count must be an integer in [1, 10000]")
-        f = np.logspace if parts[0] == "logspace" else np.linspace
-        values = tuple(float(f"{v:.6g}") for v in f(a, b, int(n)))
-    else:
-        values = tuple(parse_value(v.strip()) for v in text.split(",") if v.strip())
-    if not values:
-        raise ConfigError(f"--grid {spec!r}: no values")
-    if len(set(map(json.dumps, values))) != len(values):
-        raise ConfigError(f"--grid {spec!r}: repeated values")
-    return Axis(name=k, section=sec, key=k, values=values)
-
-
-def parse_grid(specs: list[str]) -> list[Axis]:
-    from dcsjax.validation import ConfigError
-
-    if not specs:
-        raise ConfigError("--grid is required (at least one axis, e.g. --grid beta_mu=1e-3,1e-2)")
-    axes = [parse_axis(s) for s in specs]
-    dotted = [a.dotted for a in axes]
-    for d in dotted:
-        if dotted.count(d) > 1:
-            raise ConfigError(f"--grid {d} is given twice")
-    names = [a.name for a in axes]
-    # [decision] dims are named by the bare key; by section.key only where bare keys collide
-    return [dataclasses.replace(a, name=a.dotted) if names.count(a.name) > 1 else a for a in axes]
-
-
-def grid_configs(base: dict, axes: list[Axis]) -> list[dict]:
-    """One validated configuration per grid point (C order: the last axis varies fastest)."""
-    from dcsjax.validation import ConfigError
-
-    out = []
-    for values in itertools.product(*(a.values for a in axes)):
-        cfg = copy.deepcopy(base)
-        for a, v in zip(axes, values):
-            cfg[a.section][a.key] = v
-        try:
-            validate_config(cfg)
-        except ConfigError as e:
-            point = ", ".join(f"{a.name}={v}" for a, v in zip(axes, values))
-            raise ConfigError(f"grid point {point}: {e}") from None
-        out.append(cfg)
-    return out
-
-
-def stack_params(cfgs: list[dict], n_seeds: int):
-    """Traced parameters of every grid point, each repeated for the seeds: leaves ``[G·S, …]``."""
-    import jax
-    import jax.numpy as jnp
-
-    from dcsjax.batching import stack
-
-    points = stack([build_params(c) for c in cfgs])
-    return jax.tree.map(lambda x: jnp.repeat(x, n_seeds, axis=0), points)
 
 
 def bytes_per_run(st: Static, params_one) -> int:
@@ -490,16 +389,6 @@ def run_sweep(
     return rows
 
 
-def _grid_specs(grid) -> list[str]:
-    """``["key=v1,v2", ...]`` or ``{key: [v1, v2] | "logspace:a:b:n"}`` as ``--grid`` specs."""
-    if isinstance(grid, dict):
-        return [
-            f"{k}={v if isinstance(v, str) else ','.join(json.dumps(x) for x in v)}"
-            for k, v in grid.items()
-        ]
-    return list(grid)
-
-
 def sweep(
     grid,
     config: dict | None = None,
@@ -522,7 +411,7 @@ def sweep(
     from experiments.avoidance.results import load
 
     base = make_config(config, **settings)
-    plan = make_plan(base, parse_grid(_grid_specs(grid)), part, max_memory_gb, n_devices)
+    plan = make_plan(base, parse_grid(grid_specs(grid)), part, max_memory_gb, n_devices)
     say = (lambda m: None) if log is False else (log or (lambda m: print(m, flush=True)))
     say(plan.describe())
     run_sweep(base, plan, Path(out), resume=resume, overwrite=overwrite, plots=plots, log=say)
@@ -542,7 +431,7 @@ def sweep_or_load(out: Path | str, grid, config: dict | None = None, **settings)
     if (out / "results.npz").exists():
         ds = load(out)
         base = make_config(config, **settings)
-        plan = make_plan(base, parse_grid(_grid_specs(grid)))
+        plan = make_plan(base, parse_grid(grid_specs(grid)))
         want = {"config": base, "axes": sweep_record(plan)["axes"]}
         have = {
             "config": json.loads(ds.attrs["config"]),
