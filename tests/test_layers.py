@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import ast
 import os
+import shutil
 import subprocess
 import sys
 import venv
@@ -151,6 +152,13 @@ def test_installed_package_runs_outside_the_checkout(tmp_path):
     outside the checkout the experiment, the sweep and the summary run as console scripts and
     as ``python -m``, and they import the installed copy, not the checkout."""
     here = Path(sys.executable).parent
+    # build from a copy of the sources, so the checkout gets no build/ directory
+    src = tmp_path / "src"
+    skip = shutil.ignore_patterns("__pycache__", "*.pyc")
+    for name in PACKAGES:
+        shutil.copytree(ROOT / name, src / name, ignore=skip)
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
     wheels = tmp_path / "wheels"
     r = subprocess.run(
         [
@@ -162,7 +170,7 @@ def test_installed_package_runs_outside_the_checkout(tmp_path):
             "--quiet",
             "-w",
             str(wheels),
-            str(ROOT),
+            str(src),
         ],
         capture_output=True,
         text=True,
