@@ -191,6 +191,13 @@ def test_prior_rule_eq16():
     np.testing.assert_allclose(np.asarray(mu), [0.3, 0.0], atol=1e-7)
     np.testing.assert_allclose(np.asarray(sigma), [0.05, 0.07], atol=1e-7)
     assert float(v) == 0.0 and int(s.net.n_units) == 1
+    # the traced form (ReinforceDCS.prior, what the experiment uses) is the same rule
+    t = ctl.prior(2.0, 0.3, 0.05, 0.07)
+    for x in (jnp.full(8, 2.0), jnp.full(8, 1.2), jnp.linspace(0.2, 2.0, 8)):
+        for a, b in zip(ctl.policy(s, x, p)[:3], ctl.policy(t, x, p)[:3]):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-7)
+    assert int(t.net.n_units) == 1
+    np.testing.assert_array_equal(np.asarray(t.net.centers[0]), np.full(8, 2.0, np.float32))
 
 
 def test_divergence_freezes_one_agent_and_spares_the_others():
