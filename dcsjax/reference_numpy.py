@@ -56,6 +56,7 @@ PARAM_FIELDS = (
     "beta",
     "beta_mu",
     "beta_sigma",
+    "eq14_as_printed",
     "gamma",
     "lambda_",
     "sigma_min",
@@ -444,12 +445,15 @@ def controller_step(
     ju, jmu, jsig, jact = _judged(st, now)
     e_mu, e_sigma = _eligibilities(ju, jmu, jsig, jact)
     trace_prev = _critic_trace(st, now)
+    # eq. 14 as printed uses beta_mu for sigma as well (the variant eq14_as_printed = 1)
+    tie = p["eq14_as_printed"]
+    beta_sigma = (1.0 - tie) * p["beta_sigma"] + tie * p["beta_mu"]
     for j in range(n):
         if not st["active"][j]:
             continue
         for i in range(a_dim):
             st["mu"][j, i] += p["beta_mu"] * delta * e_mu[j][i]  # eq. 14, Δμ_ij
-            st["sigma"][j, i] += p["beta_sigma"] * delta * e_sigma[j][i]  # eq. 14, Δσ_ij
+            st["sigma"][j, i] += beta_sigma * delta * e_sigma[j][i]  # eq. 14, Δσ_ij
         # ---- critic, TD(λ) (eq. 11): ΔV_j = β·δ(t)·e_j(t−1) ----
         st["value"][j] += p["beta"] * delta * trace_prev[j]
     floor_sigma(st, p["sigma_min"])

@@ -60,7 +60,10 @@ class ReinforceParams:
     ``beta_mu`` / ``beta_sigma`` (actor rates, eq. 14), ``gamma`` (discount, [0, 1]),
     ``lambda_`` (trace decay, [0, 1]; 1 = TD(1) as in the paper), ``sigma_min`` (> 0, floor of
     every ``σ_j``), ``sigma_max`` (divergence bound on ``σ_j``), ``value_bound`` (divergence
-    bound on ``|V_j|``), ``insert_interval`` (>= 1 steps between error-driven insertions).
+    bound on ``|V_j|``), ``insert_interval`` (>= 1 steps between error-driven insertions),
+    ``eq14_as_printed`` (in [0, 1]; 0: σ learns at ``beta_sigma`` **[decision]**; 1: at
+    ``beta_mu``, as eq. 14 prints it; values between blend the two rates: a named variant,
+    sweepable without recompiling).
     """
 
     # [decision] the defaults are those of the paper's experiment (the Labmate controller,
@@ -75,6 +78,7 @@ class ReinforceParams:
     sigma_max: Any = 5.0
     value_bound: Any = 1e4
     insert_interval: Any = 200.0
+    eq14_as_printed: Any = 0.0
 
     _RANGES = {
         "beta": (0.0, None, False, False),
@@ -86,6 +90,7 @@ class ReinforceParams:
         "sigma_max": (0.0, None, True, False),
         "value_bound": (0.0, None, True, False),
         "insert_interval": (1.0, None, False, False),
+        "eq14_as_printed": (0.0, 1.0, False, False),
     }
 
     @classmethod
@@ -305,7 +310,9 @@ class ReinforceDCS:
         # optax minimizes: hand it the negated ascent directions of the objective.
         grads = {"mu": -delta * e_mu, "sigma": -delta * e_sigma, "value": -delta * state.trace}
         upd, opt_state = self.optimizer.update(grads, state.opt_state, n0.outputs)
-        rates = {"mu": p.beta_mu, "sigma": p.beta_sigma, "value": p.beta}
+        # eq. 14 prints beta_mu for sigma too; we use beta_sigma unless eq14_as_printed
+        beta_sigma = (1.0 - p.eq14_as_printed) * p.beta_sigma + p.eq14_as_printed * p.beta_mu
+        rates = {"mu": p.beta_mu, "sigma": beta_sigma, "value": p.beta}
         outputs = {
             k: n0.outputs[k] + rates[k] * upd[k] * net.unit_mask(n0.active, upd[k]) for k in LEAVES
         }

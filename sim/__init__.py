@@ -21,6 +21,7 @@ from .reward import from_potentials, paper_reward, psi, reinforcement, zero_rewa
 from .worlds import (
     World,
     fit_world,
+    free_poses,
     load_world,
     make_world,
     random_world,
@@ -33,7 +34,7 @@ from .worlds import (
 
 __all__ = [
     "DEFAULT_MOUNTS", "LabmateEnv", "SimConfig", "SimParams", "SimState", "World", "arc_step",
-    "clearance", "drive", "fit_world", "from_potentials", "in_contact", "load_world",
+    "clearance", "drive", "fit_world", "free_poses", "from_potentials", "in_contact", "load_world",
     "make_params", "make_world", "orient", "orient_pose", "orient_where", "paper_reward", "psi",
     "random_world", "reinforcement", "reset", "reward", "sonar_distances", "sonar_readings",
     "stack_worlds", "step", "test_world", "training_world", "validate_params",

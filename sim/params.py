@@ -92,6 +92,7 @@ class SimParams:
     heading_jitter: jax.Array  # reset: start heading + U(-j, j) (rad)
     psi_weights: jax.Array  # f32[K] c_i of eq. 18 (the reward, sim.reward): 1 on sonars 0-3
     reward_collision: jax.Array  # r_final: the reinforcement when a collision ends a trial
+    reward_progress: jax.Array  # a variant (not the paper's): reinforcement per metre driven
     world: World
 
     def replace(self, **kw) -> SimParams:
@@ -137,6 +138,7 @@ def make_params(
         heading_jitter=math.pi,  # [decision] reset at the start position, random heading
         psi_weights=(np.arange(k) < min(4, k)).astype(np.float32),  # eq. 18: the front sonars
         reward_collision=-100.0,  # r_final (paper §4.2)
+        reward_progress=0.0,  # 0: the paper's reward (a variant rewards progress per metre)
     )
     unknown = set(overrides) - set(values) - {"world"}
     if unknown:
@@ -193,6 +195,7 @@ PARAM_RANGES = {
     "orient_margin": (0.0, 1.0, False, False),
     "heading_jitter": (0.0, 3.1416, False, False),
     "reward_collision": (-1e6, 0.0, False, False),
+    "reward_progress": (0.0, 1e4, False, False),
 }
 
 

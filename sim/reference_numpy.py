@@ -94,7 +94,7 @@ class NumpyLabmate:
         self.p = {k: f(getattr(params, k)) for k in (
             "dt", "v_min", "v_max", "omega_max", "acc_v", "acc_omega", "half_length",
             "half_width", "radius", "cone_width", "noise", "x_min", "x_max", "trigger_dist",
-            "free_dist", "orient_margin", "reward_collision")}
+            "free_dist", "orient_margin", "reward_collision", "reward_progress")}
         self.psi_weights = np.asarray(params.psi_weights, np.float64)
         self.mounts = np.asarray(params.mounts, np.float64)
         self.trig = np.asarray(params.trigger_mask, bool)
@@ -144,11 +144,14 @@ class NumpyLabmate:
             den += c
         return num / den
 
-    def reward(self, prev_readings, readings, collision: bool) -> float:
-        """The environment's reward: Ψ(s_t) − Ψ(s_{t−1}), ``reward_collision`` at a collision."""
+    def reward(self, prev_readings, readings, collision: bool, distance: float = 0.0) -> float:
+        """The environment's reward: Ψ(s_t) − Ψ(s_{t−1}), ``reward_collision`` at a collision,
+        plus ``reward_progress`` per metre driven."""
         if collision:
-            return self.p["reward_collision"]
-        return self.psi(readings) - self.psi(prev_readings)
+            r = self.p["reward_collision"]
+        else:
+            r = self.psi(readings) - self.psi(prev_readings)
+        return r + self.p["reward_progress"] * distance
 
     def step(self, action):
         p = self.p

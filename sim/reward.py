@@ -6,11 +6,17 @@ definition. Its weights are traced fields of :class:`sim.SimParams`, so a sweep 
 
 * ``psi_weights`` (``c_i`` of eq. 18, one per sonar; 1 for the four front sonars 0-3,
   0 otherwise, as in the paper);
-* ``reward_collision`` (``r_final``, the reinforcement when a collision ends the trial; -100).
+* ``reward_collision`` (``r_final``, the reinforcement when a collision ends the trial; -100);
+* ``reward_progress`` (a named variant, **not the paper's**: reinforcement per metre driven in
+  the step, 0 by default). The paper's return telescopes to at most ``1 − Ψ(s_t)``, which
+  standing still in open space maximises (DESIGN §10); ``w`` per metre makes driving pay: at
+  ``w = 5`` one collision costs what 20 m earn, so it breaks even at 5 collisions per 100 m.
 
 Eq. 17: ``φ(x) = sqrt((x − x_min)/(x_max − x_min))`` (clipped to [0, 1]).
 Eq. 18: ``Ψ(s) = Σ c_i φ(s_i) / Σ c_i``.
-Reinforcement: ``r(t) = Ψ(s_t) − Ψ(s_{t−1})``, or ``r_final`` when the step collided.
+Reinforcement: ``r(t) = Ψ(s_t) − Ψ(s_{t−1})``, or ``r_final`` when the step collided; plus
+``reward_progress × d_t`` for the distance ``d_t`` driven in the step **[decision]** (on every
+step, the colliding one included: the metres were driven).
 """
 
 from __future__ import annotations
@@ -29,22 +35,30 @@ def psi(readings, params):
     return jnp.sum(c * phi(readings, params)) / jnp.sum(c)
 
 
-def from_potentials(prev_psi, psi_now, collision, params):
+def from_potentials(prev_psi, psi_now, collision, params, distance=0.0):
     """The reinforcement from the potentials ``Ψ(s_{t−1})`` and ``Ψ(s_t)``: their difference,
-    or ``params.reward_collision`` when the step collided. A caller that keeps ``Ψ`` of the
-    current readings (as the experiment's loop does) computes each ``Ψ`` once."""
-    return jnp.where(collision, params.reward_collision, psi_now - prev_psi)
+    or ``params.reward_collision`` when the step collided; plus ``params.reward_progress`` per
+    metre of ``distance`` driven in the step. A caller that keeps ``Ψ`` of the current
+    readings (as the experiment's loop does) computes each ``Ψ`` once."""
+    r = jnp.where(collision, params.reward_collision, psi_now - prev_psi)
+    return r + params.reward_progress * distance
 
 
-def reinforcement(prev_readings, readings, collision, params):
-    """``r(t) = Ψ(s_t) − Ψ(s_{t−1})`` (eqs. 17-18), ``params.reward_collision`` at a collision."""
-    return from_potentials(psi(prev_readings, params), psi(readings, params), collision, params)
+def reinforcement(prev_readings, readings, collision, params, distance=0.0):
+    """``r(t) = Ψ(s_t) − Ψ(s_{t−1})`` (eqs. 17-18), ``params.reward_collision`` at a collision,
+    plus ``params.reward_progress × distance`` (0 in the paper's reward)."""
+    return from_potentials(
+        psi(prev_readings, params), psi(readings, params), collision, params, distance
+    )
 
 
 def paper_reward(state, action, next_state, info, params):
     """The environment's default reward hook (:class:`sim.LabmateEnv`): :func:`reinforcement`
-    from the readings before the step to the terminal readings of the step."""
-    return reinforcement(state.readings, info["terminal_obs"], info["collision"], params)
+    from the readings before the step to the terminal readings of the step (with the step's
+    distance, which counts only when ``reward_progress`` is set)."""
+    return reinforcement(
+        state.readings, info["terminal_obs"], info["collision"], params, info["distance"]
+    )
 
 
 def zero_reward(state, action, next_state, info, params):

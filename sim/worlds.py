@@ -208,6 +208,61 @@ def segments_of(world: World) -> np.ndarray:
     return np.asarray(world.walls)[np.asarray(world.valid)]
 
 
+def free_poses(
+    world: World,
+    n: int,
+    seed: int = 0,
+    min_clearance: float = MIN_START_CLEARANCE,
+    cell: float = 0.1,
+) -> np.ndarray:
+    """``n`` start poses ``[n, 3]`` spread over the free space a robot can reach from the
+    world's start; pose 0 is the start itself.
+
+    [decision] A pose is a cell centre of a ``cell``-metre grid whose distance to every wall is
+    at least ``min_clearance`` (the world start's own condition: free at every heading) and
+    which is connected to the start through cells at least ``0.5 * min_clearance`` from every
+    wall (so a pose behind a closed obstacle outline or outside the room is never chosen); the
+    others are drawn without replacement from those cells (seeded), with uniform headings.
+    """
+    from collections import deque
+
+    check_int("free_poses: n", n, lo=1, hi=100_000)
+    seg = segments_of(world)
+    start = np.asarray(world.start, np.float64)
+    lo = seg.reshape(-1, 2).min(0)
+    hi = seg.reshape(-1, 2).max(0)
+    xs = np.arange(lo[0] + cell / 2, hi[0], cell)
+    ys = np.arange(lo[1] + cell / 2, hi[1], cell)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    pts = np.stack([gx.ravel(), gy.ravel()], -1)
+    clear = np.min(np_point_segment_distance(pts[:, None], seg[None, :, 0], seg[None, :, 1]), 1)
+    clear = clear.reshape(gx.shape)
+    passable = clear >= 0.5 * min_clearance
+    i0 = (int(np.clip(np.rint((start[0] - xs[0]) / cell), 0, xs.size - 1)),
+          int(np.clip(np.rint((start[1] - ys[0]) / cell), 0, ys.size - 1)))
+    seen = np.zeros_like(passable)
+    seen[i0] = passable[i0]
+    todo = deque([i0] if passable[i0] else [])
+    while todo:
+        i, j = todo.popleft()
+        for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            a, b = i + di, j + dj
+            if 0 <= a < xs.size and 0 <= b < ys.size and passable[a, b] and not seen[a, b]:
+                seen[a, b] = True
+                todo.append((a, b))
+    ok = np.flatnonzero((seen & (clear >= min_clearance)).ravel())
+    if ok.size < n - 1:
+        raise ConfigError(
+            f"free_poses: the world has {ok.size} free cells of {cell} m reachable from the "
+            f"start with {min_clearance} m clearance, fewer than the {n - 1} poses asked for"
+        )
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(ok, size=n - 1, replace=False)
+    heading = rng.uniform(-np.pi, np.pi, size=n - 1)
+    poses = np.concatenate([start[None], np.c_[pts[pick], heading]], 0)
+    return poses.astype(np.float32)
+
+
 def fit_world(world: World, multiple: int = 8, max_segments: int | None = None) -> World:
     """The same single world in the fewest segment slots that hold its valid segments, rounded
     up to a ``multiple`` (and at most ``max_segments``, default the world's own size).

@@ -186,7 +186,15 @@ def test_command_writes_a_loadable_dataset(tmp_path, capsys):
     out = tmp_path / "run"
     assert main([*SMALL, "--set", SMALL_SET[0], "--out", str(out)]) == 0
     ds = A.load(out)
-    assert dict(ds.sizes) == {"seed": 2, "trial": 6, "eval": ds.sizes["eval"]}
+    assert {k: ds.sizes[k] for k in ("seed", "trial")} == {"seed": 2, "trial": 6}
+    assert dict(ds.sizes) == {
+        "seed": 2,
+        "trial": 6,
+        "eval": ds.sizes["eval"],
+        "condition": 6,  # the final evaluation's conditions, episodes and interval bounds
+        "episode": 20,
+        "bound": 2,
+    }
     for v in ["collided", "steps", "reinforcement", "td_error", "units", "distance", "speed"]:
         assert ds[v].dims == ("seed", "trial")
     for v in ["learned", "trials_to_criterion", "diverged"]:

@@ -382,7 +382,7 @@ def _config_ranges():
     for k, rng in DCSParams._RANGES.items():
         out[f"dcs.{k}"] = ("real", rng, None)
     # the experiment's own keys, as its schema declares them
-    for sec in ("controller", "reward", "criterion", "run"):
+    for sec in ("controller", "reward", "criterion", "evaluation", "run"):
         for k, key in A.SCHEMA[sec].items():
             if key.kind == "real":
                 out[f"{sec}.{k}"] = ("real", key.range, None)
@@ -408,8 +408,8 @@ def test_config_ranges_cover_every_key():
 
 def _owner(key: str) -> tuple[str, str]:
     sec, k = key.split(".")
-    if key == "reward.collision":
-        return "SimParams", "reward_collision"
+    if key in ("reward.collision", "reward.progress"):
+        return "SimParams", "reward_" + key.split(".")[1]
     if key in ("sim.sonar",) or sec not in SECTION_OWNER:
         return sec, k
     return SECTION_OWNER[sec], k

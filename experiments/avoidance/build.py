@@ -50,6 +50,7 @@ def build_params(cfg: dict, check_only: bool = False):
     agent = ReinforceParams.create(dcs=DCSParams.create(**cfg["dcs"]), **cfg["reinforce"])
     s = {k: v for k, v in cfg["sim"].items() if k != "sonar" and v is not None}
     s["reward_collision"] = cfg["reward"]["collision"]
+    s["reward_progress"] = cfg["reward"]["progress"]
     train, test = load_worlds(cfg)
     sim_train, sim_test = (
         sim.make_params(w, sonar=cfg["sim"]["sonar"], config=sim_config(w.max_segments), **s)

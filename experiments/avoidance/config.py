@@ -99,6 +99,7 @@ _REINFORCE_HELP = {
     "sigma_max": "divergence bound on sigma_j",
     "value_bound": "divergence bound on |V_j|",
     "insert_interval": "steps between error-driven insertions",
+    "eq14_as_printed": "variant: 1 = sigma learns at beta_mu, as eq. 14 prints (0: beta_sigma)",
 }
 _DCS_HELP = {
     "d": "RBF width (eq. 8), m of sonar reading",
@@ -170,10 +171,23 @@ _KEYS: list[Key] = [
         help="r_final at a collision (SimParams.reward_collision)",
         checked_by="SimParams",
     ),
+    Key(
+        "reward",
+        "progress",
+        0.0,
+        False,
+        range=SIM_RANGES["reward_progress"],
+        help="variant (not the paper's): reinforcement per metre driven; 0 = paper mode",
+        checked_by="SimParams",
+    ),
     # [decision] calibrated against the hand-coded wanderer of sim.render (0.41-0.46 m/s and
     # 0-6.4 collisions per 100 m in the training world; 1.7-57 in the test world, 8 seeds)
     Key("criterion", "speed", 0.1, False, range=(0.0, 10.0, False, False), help="m/s"),
     Key("criterion", "collisions_per_100m", 5.0, False, range=(0.0, 1e6, False, False)),
+    # [decision] the final evaluation (experiments.avoidance.evaluation): K episodes per seed
+    # and condition, of run.eval_steps steps each, from K start poses (sim.free_poses)
+    Key("evaluation", "episodes", 20, True, "int", (0, 10_000), help="episodes per seed (0: none)"),
+    Key("evaluation", "pose_seed", 0, True, "int", (0, 2**31 - 1), help="seed of the start poses"),
     Key("run", "seeds", 16, True, "int", (1, 1_000_000)),
     Key("run", "trials", 1000, True, "int", (1, 10_000_000), help="training trials per seed"),
     Key("run", "root_seed", 0, True, "int", (0, 2**31 - 1)),

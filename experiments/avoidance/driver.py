@@ -22,6 +22,7 @@ import numpy as np
 from dcsjax import results as R
 from experiments.avoidance.build import build_params
 from experiments.avoidance.config import Static, static_of
+from experiments.avoidance.evaluation import run_final_evaluation
 from experiments.avoidance.program import get_program
 from experiments.avoidance.summary import criterion_counts
 
@@ -210,7 +211,7 @@ def run(
             if chunk == n_chunks_max:
                 log(f"warning: stopped at run.max_steps = {max_steps} before every seed finished")
     wall = wall_before + time.perf_counter() - t_start  # summed over resumes
-    return {
+    out = {
         "carry": real(jax.device_get(carry)),
         "evals": evals,
         "wall_seconds": wall,
@@ -218,6 +219,13 @@ def run(
         "params": params,
         "skeys": skeys[:n_real],
     }
+    if cfg["evaluation"]["episodes"] > 0:
+        t0 = time.perf_counter()
+        totals = run_final_evaluation(prog, carry["agent"], params, skeys, cfg)
+        out["final"] = jax.tree.map(lambda x: np.asarray(x)[:n_real], totals)
+        out["final_seconds"] = time.perf_counter() - t0
+        log(f"{prefix}final evaluation: {out['final_seconds']:.1f} s")
+    return out
 
 
 def _bar(frac: float, width: int = 20) -> str:

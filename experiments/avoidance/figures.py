@@ -102,4 +102,57 @@ def write_plots(out: Path, cfg: dict, arrays: dict, run: dict, log=print) -> Non
         ax.legend(fontsize=7, loc="upper right")
     fig.savefig(pdir / "fig5_trajectories.png", dpi=110)
     plt.close(fig)
+    if "final_speed" in arrays:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), layout="constrained", sharey=True)
+        for ax, cond in zip(axes, ("test_mean", "test_sample")):
+            final_joint(ax, arrays, cfg, cond)
+        fig.savefig(pdir / "final_speed_vs_collisions.png", dpi=110)
+        plt.close(fig)
     log(f"plots written to {pdir}/")
+
+
+def final_joint(ax, arrays: dict, cfg: dict, condition: str = "test_mean"):
+    """The final evaluation's joint distribution over seeds: mean speed against collisions per
+    100 m (95 % bootstrap intervals over episodes), the criterion's corner shaded, the
+    hand-coded wanderer's episodes in the same world as a reference."""
+    names = list(arrays["condition"])
+    j = names.index(condition)
+    world = condition.split("_")[0]
+    w = names.index(f"wanderer_{world}")
+    sp, c100 = arrays["final_speed"][:, j], arrays["final_collisions_per_100m"][:, j]
+    sci, cci = arrays["final_speed_ci"][:, j], arrays["final_collisions_per_100m_ci"][:, j]
+    crit = cfg["criterion"]
+    ymax = max(float(np.max(cci[:, 1])), float(np.max(arrays["final_collisions_per_100m"][:, w])))
+    ax.fill_between(
+        [crit["speed"], max(0.6, float(np.max(sci[:, 1])))],
+        0,
+        crit["collisions_per_100m"],
+        color="tab:green",
+        alpha=0.12,
+        label="criterion met",
+    )
+    ax.errorbar(
+        sp,
+        c100,
+        xerr=np.abs(sci.T - sp),
+        yerr=np.abs(cci.T - c100),
+        fmt="o",
+        ms=3,
+        lw=0.6,
+        alpha=0.7,
+        label=f"controller, one point per seed (n={sp.size})",
+    )
+    ax.plot(
+        arrays["final_speed"][:, w],
+        arrays["final_collisions_per_100m"][:, w],
+        "x",
+        color="0.4",
+        label="hand-coded wanderer",
+    )
+    ax.set_ylim(0, 1.05 * ymax + 1)
+    ax.set_xlabel("mean speed (m/s)")
+    ax.set_ylabel("collisions per 100 m")
+    k = arrays["episode"].size
+    ax.set_title(f"{condition.replace('_', ', ')} action: {k} episodes per seed")
+    ax.legend(fontsize=7)
+    return ax

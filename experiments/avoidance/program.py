@@ -213,7 +213,7 @@ class Program:
             # XLA fusion, which changes trajectories at the float32 rounding level
             psi_new = jax.vmap(sim.psi, in_axes=(0, p_ax))(new_sim.readings, p_sim)
             collision = cinfo["collision"] & ~done
-            r = sim.from_potentials(c["psi"], psi_new, collision, p_sim)
+            r = sim.from_potentials(c["psi"], psi_new, collision, p_sim, cinfo["distance"])
             r = jnp.where(done, 0.0, r)  # the orientation behaviour earns nothing
             stepped = (~done).astype(jnp.float32)
             acc["steps"] = acc["steps"] + stepped
@@ -289,6 +289,99 @@ class Program:
             tot["collisions_per_100m"] <= np.asarray(crit["collisions_per_100m"])
         )
         return tot
+
+    # ---- the final evaluation: K episodes per run at once -------------------------------------
+
+    def episodes(self, policy, pargs, p_sim, poses, keys, n_steps: int):
+        """Frozen-policy episodes: for run ``r`` and start pose ``k``, ``n_steps`` controller
+        steps from ``poses[k]`` in ``p_sim``'s world; a trial that ends (collision or time-out)
+        is followed by the orientation behaviour, as in training. ``policy(parg, obs, key) ->
+        u`` with ``parg`` one run's entry of ``pargs`` (a pytree with a leading run axis, or
+        ``None``); ``p_sim`` per run when ``st.batched``. ``keys[R, K, 2]``. Returns host-side
+        totals ``{distance, collisions, steps}`` of shape ``[R, K]``. Unjitted; see
+        :meth:`run_episodes`."""
+        r, k = keys.shape[:2]
+        b = r * k
+        env = self.env
+        if self.st.batched:  # one parameter set per run -> per episode
+            p_flat = jax.tree.map(lambda x: jnp.repeat(x, k, axis=0), p_sim)
+            p_ax = 0
+        else:
+            p_flat, p_ax = p_sim, None
+        pose = jnp.tile(jnp.asarray(poses, jnp.float32), (r, 1))  # [B, 3], run-major
+        kflat = keys.reshape(b, 2)
+
+        def start(key, pose, p):
+            # [decision] the robot starts at the pose itself (no heading jitter)
+            at = p.replace(world=p.world.replace(start=pose), heading_jitter=0.0 * p.dt)
+            return env.reset(jax.random.fold_in(key, 13), at)[1]
+
+        states = jax.vmap(start, in_axes=(0, 0, p_ax))(kflat, pose, p_flat)
+        act = jax.vmap(jax.vmap(policy, in_axes=(None, 0, 0)), in_axes=(0, 0, 0))
+
+        def body(c, t):
+            states, tot = c
+            kt = jax.vmap(lambda kk: jax.random.split(jax.random.fold_in(kk, t)))(kflat)
+            obs = states.readings.reshape(r, k, -1)
+            u = act(pargs, obs, kt[:, 0].reshape(r, k, 2)).reshape(b, -1)
+            _, states, _, _, info = env.batch_step(kt[:, 1], states, u, p_flat, params_axis=p_ax)
+            tot = {
+                "distance": tot["distance"] + info["distance"],
+                "collisions": tot["collisions"] + info["collision"].astype(jnp.float32),
+                "steps": tot["steps"] + 1.0,
+            }
+            return (states, tot), None
+
+        z = jnp.zeros((b,), jnp.float32)
+        tot0 = {"distance": z, "collisions": z, "steps": z}
+        (_, tot), _ = jax.lax.scan(body, (states, tot0), jnp.arange(n_steps))
+        return jax.tree.map(lambda x: x.reshape(r, k), tot)
+
+    def run_episodes(self, which: str, pargs, p_sim, poses, keys, n_steps: int):
+        """:meth:`episodes` jitted (and sharded over the run axis), for the policy ``which``:
+        ``"mean"`` (the controller's prototypical action u = μ), ``"sample"`` (u ~ N(μ, σ²),
+        eq. 10) with ``pargs = (agents, agent params)``, or ``"wanderer"`` (the simulator's
+        hand-coded wanderer, ``pargs = p_sim``). Host arrays ``[R, K]``."""
+        from sim.render import wander_policy
+
+        ctl = self.ctl
+
+        def controller(mean):
+            def policy(parg, obs, key):
+                agent, p_agent = parg
+                mu, sigma, _, _ = ctl.policy(agent, obs, p_agent)
+                return mu if mean else mu + sigma * jax.random.normal(key, mu.shape)
+
+            return policy
+
+        policies = {
+            "mean": controller(True),
+            "sample": controller(False),
+            "wanderer": lambda p, obs, key: wander_policy(obs, p),
+        }
+        fkey = ("episodes", which, n_steps, keys.shape[1])
+        if fkey not in self._chunks:
+            f = functools.partial(self.episodes, policies[which], n_steps=n_steps)
+            self._chunks[fkey] = jax.jit(self._sharded_episodes(f))
+        return jax.device_get(self._chunks[fkey](pargs, p_sim, poses, keys))
+
+    def _sharded_episodes(self, fn):
+        """``fn(pargs, p_sim, poses, keys)`` split over the devices along the run axis (the
+        poses are shared)."""
+        if self.st.n_devices <= 1:
+            return fn
+        from jax.sharding import Mesh
+        from jax.sharding import PartitionSpec as P
+
+        mesh = Mesh(np.array(jax.local_devices()[: self.st.n_devices]), ("runs",))
+        p_spec = P("runs") if self.st.batched else P()
+        return jax.shard_map(
+            fn,
+            mesh=mesh,
+            in_specs=(P("runs"), p_spec, P(), P("runs")),
+            out_specs=P("runs"),
+            check_vma=False,
+        )
 
     def trajectory(self, agent, params, sim_key: str, key, n_steps: int, learn: bool):
         """Poses and collision flags of one robot driven by ``agent`` (a single seed's

@@ -120,7 +120,7 @@ def numpy_training_loop(
             obs, collision, timeout, dist = robot.step(u)  # clipped there (execution only)
             new_done = collision or timeout
         # the environment's reward (eqs. 17-18, r_final) as the NumPy simulator computes it
-        r = 0.0 if done else robot.reward(prev_obs, obs, collision)
+        r = 0.0 if done else robot.reward(prev_obs, obs, collision, dist)
         td = time.perf_counter()
         if not done:
             acc["steps"] += 1.0

@@ -110,11 +110,14 @@ def _merge_sweep(loaded, sweeps):
     arrays["eval"] = np.arange(n_eval)
     for c in ("seed", "trial", "eval"):
         dims[c] = [c]
+    extra = [c for c in meta.get("coords", []) if c not in ("point", "seed", "trial", "eval")]
+    for c in extra:  # coordinates of their own (the final evaluation's condition, episode, ...)
+        arrays[c], dims[c] = loaded[0][1][c], [c]
     attrs = dict(meta.get("attrs", {}))
     attrs["sweep"] = json.dumps(dict(first, part=[0, 1], points=list(range(n_points))))
     attrs["parts"] = json.dumps([str(d) for d, _, _, _ in loaded])
     attrs["grid_axes"] = json.dumps([ax["name"] for ax in axes])
-    coords = [ax["name"] for ax in axes] + ["seed", "trial", "eval"]
+    coords = [ax["name"] for ax in axes] + ["seed", "trial", "eval", *extra]
     return arrays, dims, dict(meta, attrs=attrs, coords=coords), loaded[0][3]
 
 

@@ -36,7 +36,61 @@ VAR_ATTRS = {
     "sigma_v": {"description": "mean certainty sigma of the forward velocity"},
     "sigma_w": {"description": "mean certainty sigma of the turn rate"},
     "max_trapped_run": {"description": "longest run of consecutive trials of <= 2 steps"},
+    "final_speed": {
+        "description": "final evaluation: mean speed over the K episodes",
+        "units": "m/s",
+    },
+    "final_collisions_per_100m": {"description": "final evaluation: collisions per 100 m"},
+    "final_meets": {"description": "final evaluation: the criterion is met (pooled episodes)"},
+    "learned_at_end": {"description": "final evaluation, test world, mean action: criterion met"},
 }
+FINAL_COORDS = ("condition", "episode", "bound")
+
+
+def _final_arrays(run: dict, cfg: dict, arrays: dict, dims: dict, summary: dict) -> None:
+    """The final evaluation's variables (dims ``seed, condition[, episode | bound]``) and its
+    summary: per condition the fraction meeting the criterion with its Wilson interval and the
+    medians over seeds; the headline ``fraction_learned_at_end``."""
+    from experiments.avoidance.evaluation import CONDITIONS, HEADLINE, metrics
+
+    fin = run["final"]
+    names = list(CONDITIONS)
+    p = run["params"]
+    m = metrics(fin, p["sim_test"].dt, p["criterion"])
+    arrays["condition"] = np.array(names)
+    arrays["episode"] = np.arange(fin[names[0]]["distance"].shape[1])
+    arrays["bound"] = np.array(["lo", "hi"])
+    for c in FINAL_COORDS:
+        dims[c] = [c]
+    for k in ("distance", "collisions"):
+        arrays[f"final_episode_{k}"] = np.stack([fin[c][k] for c in names], 1).astype(np.float32)
+        dims[f"final_episode_{k}"] = ["seed", "condition", "episode"]
+    for k, v in m.items():
+        arrays[f"final_{k}"] = v
+        dims[f"final_{k}"] = ["seed", "condition"] + (["bound"] if k.endswith("_ci") else [])
+    h = names.index(HEADLINE)
+    arrays["learned_at_end"] = m["meets"][:, h]
+    dims["learned_at_end"] = ["seed"]
+    n = m["meets"].shape[0]
+    rows = {}
+    for j, c in enumerate(names):
+        k_met = int(m["meets"][:, j].sum())
+        q = lambda x: np.percentile(x, [25, 50, 75]).tolist()  # noqa: E731
+        rows[c] = {
+            "fraction_meeting": k_met / n,
+            "fraction_meeting_wilson95": list(wilson_interval(k_met, n)),
+            "speed_quartiles": q(m["speed"][:, j]),
+            "collisions_per_100m_quartiles": q(m["collisions_per_100m"][:, j]),
+        }
+    k_end = int(arrays["learned_at_end"].sum())
+    summary["fraction_learned_at_end"] = k_end / n
+    summary["fraction_learned_at_end_wilson95"] = list(wilson_interval(k_end, n))
+    summary["final_evaluation"] = {
+        "episodes": int(arrays["episode"].size),
+        "steps_per_episode": cfg["run"]["eval_steps"],
+        "conditions": rows,
+        "seconds": run.get("final_seconds"),
+    }
 
 
 def _eval_table(evals: list[dict], n_seeds: int, trials: int):
@@ -130,6 +184,8 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
         "final_eval_collisions_per_100m_median": final("eval_collisions_per_100m"),
         "wall_seconds": run["wall_seconds"],
     }
+    if "final" in run:
+        _final_arrays(run, cfg, arrays, dims, summary)
     crit = cfg["criterion"]
     attrs = {
         "criterion": (
@@ -137,7 +193,8 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
             f"{crit['speed']} m/s and <= {crit['collisions_per_100m']} collisions per 100 m"
         ),
     }
-    meta = {"dims": dims, "coords": ["seed", "trial", "eval"], "attrs": attrs}
+    coords = ["seed", "trial", "eval"] + [c for c in FINAL_COORDS if c in arrays]
+    meta = {"dims": dims, "coords": coords, "attrs": attrs}
     meta["var_attrs"] = VAR_ATTRS
     return arrays, meta, summary
 

@@ -217,6 +217,9 @@ def combine(base: dict, plan: Plan, runs: list[dict]) -> tuple[dict, dict]:
     for name, d in meta["dims"].items():
         if name in ("seed", "trial", "eval"):
             continue
+        if d == [name]:  # another coordinate (the final evaluation's condition, episode, ...)
+            arrays[name], dims[name] = per_prog[0][0][name], d
+            continue
         parts = [a[name] for a, _ in per_prog]
         if "eval" in d:
             parts = [pad_last_axis(x, n_eval) for x in parts]
@@ -229,7 +232,8 @@ def combine(base: dict, plan: Plan, runs: list[dict]) -> tuple[dict, dict]:
     arrays["eval"] = np.arange(n_eval)
     for c in ("point", "seed", "trial", "eval"):
         dims[c] = [c]
-    meta = dict(meta, dims=dims, coords=["point", "seed", "trial", "eval"])
+    extra = [c for c in meta["coords"] if c not in ("seed", "trial", "eval")]
+    meta = dict(meta, dims=dims, coords=["point", "seed", "trial", "eval", *extra])
     return arrays, meta
 
 
@@ -260,23 +264,35 @@ def point_summary(plan: Plan, arrays: dict) -> list[dict]:
                 "final_units_median": float(np.median(arrays["final_units"][j])),
             }
         )
+        if "learned_at_end" in arrays:  # the final evaluation (K episodes, mean action)
+            end = arrays["learned_at_end"][j].astype(bool)
+            row["fraction_learned_at_end"] = float(end.mean())
+            row["fraction_learned_at_end_wilson95"] = list(wilson_interval(int(end.sum()), n))
         rows.append(row)
     return rows
 
 
 def table(rows: list[dict], axes: list[Axis]) -> str:
-    head = [a.name for a in axes] + [
-        "learned [95% CI]",
-        "ever met",
-        "median ttc",
-        "diverged",
-        "final coll.",
-    ]
+    at_end = bool(rows) and "fraction_learned_at_end" in rows[0]
+    head = (
+        [a.name for a in axes]
+        + (["learned at the end [95% CI]"] if at_end else [])
+        + [
+            "learned [95% CI]",
+            "ever met",
+            "median ttc",
+            "diverged",
+            "final coll.",
+        ]
+    )
     body = []
     for r in rows:
         lo, hi = r["fraction_learned_wilson95"]
         ttc = r["median_trials_to_criterion"]
         cells = [f"{r[a.name]:g}" if isinstance(r[a.name], float) else str(r[a.name]) for a in axes]
+        if at_end:
+            e, (elo, ehi) = r["fraction_learned_at_end"], r["fraction_learned_at_end_wilson95"]
+            cells.append(f"{e:.2f} [{elo:.2f}, {ehi:.2f}]")
         cells += [
             f"{r['fraction_learned']:.2f} [{lo:.2f}, {hi:.2f}]",
             f"{r['fraction_ever_met']:.2f}",

@@ -1,0 +1,112 @@
+"""The final evaluation: many episodes per seed at once, so that settings can be ranked.
+
+One stochastic 150 s episode per evaluation cannot tell a lasting policy from a lucky draw
+(DESIGN §10: controllers frozen when they first passed passed their later re-evaluations with
+median probability 0.10). After training, every seed's frozen controller therefore drives
+``evaluation.episodes`` (K) episodes of ``run.eval_steps`` controller steps at once (vmapped),
+from K different start poses (:func:`sim.free_poses`: the world's start and K − 1 free poses
+reachable from it, the same for every seed), in the **test** and in the **training** world, with
+the **mean action** u = μ and with **sampled actions** u ~ N(μ, σ²) (eq. 10). The simulator's
+hand-coded wanderer (:func:`sim.render.wander_policy`) drives the same episodes as a reference.
+
+Per seed and condition (pooled over its K episodes): mean speed (m/s: distance over driving
+time) and collisions per 100 m (collisions over max(distance, 1 m)), each with a 95 %
+percentile-bootstrap interval over episodes (seeded). **"Learned at the end"** ([decision]):
+the mean-action controller in the test world meets the criterion — speed ≥ ``criterion.speed``
+and collisions per 100 m ≤ ``criterion.collisions_per_100m`` — on its pooled K episodes.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import sim
+from experiments.avoidance.build import load_worlds
+
+# condition -> (world, policy); the order is the dataset's `condition` coordinate
+CONDITIONS = {
+    "test_mean": ("sim_test", "mean"),
+    "test_sample": ("sim_test", "sample"),
+    "train_mean": ("sim_train", "mean"),
+    "train_sample": ("sim_train", "sample"),
+    "wanderer_test": ("sim_test", "wanderer"),
+    "wanderer_train": ("sim_train", "wanderer"),
+}
+HEADLINE = "test_mean"
+N_BOOT = 1000
+BOOT_SEED = 20261215  # [decision] a fixed seed: the intervals are reproducible
+
+
+def poses_of(cfg: dict) -> dict:
+    """The K start poses per world (the same for every seed and every grid point)."""
+    k = cfg["evaluation"]["episodes"]
+    seed = cfg["evaluation"]["pose_seed"]
+    train, test = load_worlds(cfg)
+    return {
+        "sim_train": sim.free_poses(train, k, seed=seed),
+        "sim_test": sim.free_poses(test, k, seed=seed + 1),
+    }
+
+
+def _per_run(tree, n: int, batched: bool):
+    """Every leaf with a leading run axis of ``n`` (broadcast when shared)."""
+    if batched:
+        return tree
+    return jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), tree)
+
+
+def run_final_evaluation(prog, agents, params, skeys, cfg: dict) -> dict:
+    """Episode totals ``{condition: {distance, collisions, steps}}`` (host arrays ``[R, K]``)
+    of the frozen ``agents`` (a leading run axis) under every condition of :data:`CONDITIONS`.
+    Keys derive from each run's key, so a run's evaluation does not depend on its batch-mates."""
+    k = cfg["evaluation"]["episodes"]
+    n_steps = cfg["run"]["eval_steps"]
+    poses = poses_of(cfg)
+    n = skeys.shape[0]
+    batched = prog.st.batched
+    agent_p = _per_run(params["agent"], n, batched)
+    out = {}
+    for i, (name, (world, policy)) in enumerate(CONDITIONS.items()):
+        keys = jax.vmap(
+            lambda kk, i=i: jax.vmap(
+                lambda e: jax.random.fold_in(jax.random.fold_in(kk, 977 + i), e)
+            )(jnp.arange(k))
+        )(skeys)
+        p_sim = params[world]
+        pargs = _per_run(p_sim, n, batched) if policy == "wanderer" else (agents, agent_p)
+        out[name] = prog.run_episodes(policy, pargs, p_sim, poses[world], keys, n_steps)
+    return out
+
+
+def metrics(totals: dict, dt, criterion: dict) -> dict:
+    """Per run and condition: pooled speed and collisions per 100 m with 95 % bootstrap
+    intervals over episodes, and whether the criterion is met. Arrays ``[R, C]`` (and
+    ``[R, C, 2]`` for the intervals), ``C`` in :data:`CONDITIONS` order."""
+    rng = np.random.default_rng(BOOT_SEED)
+    names = list(CONDITIONS)
+    k = totals[names[0]]["distance"].shape[1]
+    idx = rng.integers(0, k, size=(N_BOOT, k))
+    dt = np.asarray(dt, np.float64).reshape(-1, 1) if np.ndim(dt) else float(dt)
+    speed, c100, speed_ci, c100_ci = [], [], [], []
+    for name in names:
+        d = np.asarray(totals[name]["distance"], np.float64)
+        c = np.asarray(totals[name]["collisions"], np.float64)
+        t = np.asarray(totals[name]["steps"], np.float64) * dt
+        speed.append(d.sum(1) / np.maximum(t.sum(1), 1e-9))
+        c100.append(100.0 * c.sum(1) / np.maximum(d.sum(1), 1.0))
+        bd, bc, bt = d[:, idx].sum(-1), c[:, idx].sum(-1), t[:, idx].sum(-1)  # [R, B]
+        speed_ci.append(np.percentile(bd / np.maximum(bt, 1e-9), [2.5, 97.5], axis=1).T)
+        c100_ci.append(np.percentile(100.0 * bc / np.maximum(bd, 1.0), [2.5, 97.5], axis=1).T)
+    speed, c100 = np.stack(speed, 1), np.stack(c100, 1)
+    lo_speed = np.asarray(criterion["speed"], np.float64).reshape(-1, 1)
+    hi_c100 = np.asarray(criterion["collisions_per_100m"], np.float64).reshape(-1, 1)
+    meets = (speed >= lo_speed) & (c100 <= hi_c100)
+    return {
+        "speed": speed.astype(np.float32),
+        "collisions_per_100m": c100.astype(np.float32),
+        "speed_ci": np.stack(speed_ci, 1).astype(np.float32),
+        "collisions_per_100m_ci": np.stack(c100_ci, 1).astype(np.float32),
+        "meets": meets,
+    }
