@@ -169,7 +169,9 @@ def drive(pose, vel, action, params: SimParams, n_substeps: int):
 # --------------------------------------------------------------------------- orientation
 
 
-def orient_pose(key, pose, collided, params: SimParams, config: SimConfig):
+def orient_pose(
+    key, pose, collided, params: SimParams, config: SimConfig, arcs: bool | None = None
+):
     """The orientation behaviour (paper §4.2) as one cheap, analytic pass.
 
     1. **Back up** (only if needed): the first distance ``b`` in ``config.orient_backups`` for
@@ -185,11 +187,31 @@ def orient_pose(key, pose, collided, params: SimParams, config: SimConfig):
        the cone). [decision] Pick the smallest turn whose bound is ``>= free_dist``; if none,
        the most open heading.
 
+    ``arcs``: ``None`` (default) — straight back-ups, then the arcs below where none frees the
+    robot; ``False`` / ``True`` — only the one or the other (:func:`orient_where` runs the
+    arcs in a second compacted pass). With ``arcs=True`` — the fallback when no straight
+    back-up frees the robot, e.g. flush against a side wall, where a differential drive cannot
+    turn on the spot — the back-up is a straight part of ``config.orient_arc_starts`` metres
+    followed by an arc (every positive distance of ``orient_backups`` at every curvature of
+    ``config.orient_arcs``) whose swept footprint is checked at ``orient_arc_samples`` poses
+    along it; the arc moves the pivot sideways, and the turn counts from the arc's end heading.
+    [decision]
+
     Cost: ``len(orient_backups)`` point/box distances + ``orient_bins`` wedges per segment,
-    independent of the outcome. Returns ``(pose, ok, backup, turn)``; ``ok`` means the final
+    independent of the outcome (the arc fallback: one footprint clearance per arc sample).
+    Returns ``(pose, ok, backup, turn)``; ``ok`` means the final
     pose is collision-free with margin and every trigger sonar's true distance is
     ``>= trigger_dist + orient_margin`` (after a collision) — guaranteed by construction.
     """
+    if arcs is None:  # straight back-ups, and the arc fallback where none frees the robot
+        out = orient_pose(key, pose, collided, params, config, arcs=False)
+        if not config.orient_arcs:
+            return out
+
+        def with_arcs(_):
+            return orient_pose(key, pose, collided, params, config, arcs=True)
+
+        return jax.lax.cond(out[1], lambda _: out, with_arcs, None)
     w = params.world
     a, b = w.walls[:, 0], w.walls[:, 1]
     th = pose[2]
@@ -204,16 +226,43 @@ def orient_pose(key, pose, collided, params: SimParams, config: SimConfig):
         path = swept > 0.0
         return path & (disc >= rc + params.orient_margin), path & (disc > rc), pivot
 
-    ok_margin, ok_tight, pivots = jax.vmap(feasible)(backs)
-    # [decision] a robot flush against a wall may have no pivot with the full margin (backing
-    # up along its heading does not move it away from a side wall); then accept a pivot
-    # where turning on the spot is merely free (disc > circumscribed radius), rather than
-    # leave it trapped in a loop of one-step trials
-    ok_b = jnp.where(jnp.any(ok_margin), ok_margin, ok_tight)
-    any_b = jnp.any(ok_b)
-    ib = jnp.argmax(ok_b)
-    backup = jnp.where(any_b, backs[ib], 0.0)
-    pivot = jnp.where(any_b, pivots[ib], pose[:2])
+    if not arcs:
+        ok_margin, ok_tight, pivots = jax.vmap(feasible)(backs)
+        # [decision] a robot flush against a wall may have no pivot with the full margin
+        # (backing up along its heading does not move it away from a side wall); then accept
+        # a pivot where turning on the spot is merely free (disc > circumscribed radius),
+        # rather than leave it trapped in a loop of one-step trials
+        ok_b = jnp.where(jnp.any(ok_margin), ok_margin, ok_tight)
+        any_b = jnp.any(ok_b)
+        ib = jnp.argmax(ok_b)
+        backup = jnp.where(any_b, backs[ib], 0.0)
+        pivot = jnp.where(any_b, pivots[ib], pose[:2])
+    else:
+        grid = np.meshgrid(
+            config.orient_arc_starts,
+            [d for d in config.orient_backups if d > 0],
+            config.orient_arcs,
+            indexing="ij",
+        )
+        pre, dist, kap = (jnp.asarray(x, jnp.float32).ravel() for x in grid)
+        frac = jnp.linspace(0.0, 1.0, config.orient_arc_samples + 1, dtype=jnp.float32)[1:]
+
+        def arc_feasible(b0, bk, kappa):
+            straight = clearance(pose, params, offset=-0.5 * b0, extra_length=0.5 * b0) > 0.0
+            start = jnp.concatenate([pose[:2] - b0 * u, pose[2:]])
+            along = jax.vmap(lambda f: arc_step(start, -bk, -bk * kappa, f))(frac)
+            path = straight & jnp.all(jax.vmap(lambda q: clearance(q, params))(along) > 0.0)
+            end = along[-1]
+            disc = jnp.min(jnp.where(w.valid, g.point_segment_distance(end[:2], a, b), jnp.inf))
+            return path & (disc >= rc + params.orient_margin), path & (disc > rc), end
+
+        ok_margin, ok_tight, ends = jax.vmap(arc_feasible)(pre, dist, kap)
+        ok_b = jnp.where(jnp.any(ok_margin), ok_margin, ok_tight)
+        any_b = jnp.any(ok_b)
+        ib = jnp.argmax(ok_b)
+        backup = jnp.where(any_b, pre[ib] + dist[ib], 0.0)
+        pivot = jnp.where(any_b, ends[ib, :2], pose[:2])
+        th = jnp.where(any_b, ends[ib, 2], th)  # the turn counts from the arc's end heading
 
     # polar profile around the pivot, bins relative to the current heading
     nb = config.orient_bins
@@ -256,15 +305,18 @@ def orient_pose(key, pose, collided, params: SimParams, config: SimConfig):
     return new_pose, ok, backup, turn
 
 
-def orient(key, state: SimState, params: SimParams, config: SimConfig):
+def orient(key, state: SimState, params: SimParams, config: SimConfig, arcs: bool | None = None):
     """Apply the orientation behaviour to a state whose trial just ended (``state.pending``).
+    ``arcs``: ``None`` — straight back-ups, then the arc fallback where none frees the robot
+    (:func:`orient_pose`); ``False`` / ``True`` — only the one or the other.
 
     Returns the new state of the next trial (``t = 0``, stopped, fresh readings) and an info
     dict ``{orient_ok, orient_backup, orient_turn}``. Exposed separately so that batched
     callers can run it in its own pass over only the robots that need it.
     """
     k_rot, k_noise = jax.random.split(key)
-    pose, ok, backup, turn = orient_pose(k_rot, state.pose, state.pending == 1, params, config)
+    collided = state.pending == 1
+    pose, ok, backup, turn = orient_pose(k_rot, state.pose, collided, params, config, arcs)
     readings = sonar_readings(k_noise, sonar_distances(pose, params), params)
     new = SimState(
         pose=pose,
@@ -295,10 +347,22 @@ def orient_where(keys, states, mask, params, config: SimConfig, params_axis=None
     oinfo0 = {"orient_ok": jnp.ones(n, bool), "orient_backup": z, "orient_turn": z}
 
     def one(carry, key, p):
-        return orient(key, carry[0], p, config=config)
+        return orient(key, carry[0], p, config=config, arcs=False)
 
-    return apply_where(
+    new, oinfo = apply_where(
         one, mask, (states, oinfo0), (keys, params), arg_axes=(0, params_axis), cap=cap
+    )
+    if not config.orient_arcs:
+        return new, oinfo
+
+    # the arc fallback, in a second compacted pass over the (rare) robots no straight back-up
+    # freed, from their states before the first pass (zero passes when there is none)
+    def arc(carry, key, p, st):
+        return orient(key, st, p, config=config, arcs=True)
+
+    stuck = mask & ~oinfo["orient_ok"]
+    return apply_where(
+        arc, stuck, (new, oinfo), (keys, params, states), arg_axes=(0, params_axis, 0), cap=cap
     )
 
 

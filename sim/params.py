@@ -29,6 +29,14 @@ class SimConfig:
     # the back-up distances (m, >0 backwards, <0 forwards) tried in this order
     orient_bins: int = 24
     orient_backups: tuple[float, ...] = (0.0, 0.15, 0.3, 0.45, 0.6, -0.15, -0.3, 0.9, -0.6, -0.9)
+    # [decision] when no straight back-up frees the robot (flush against a side wall a
+    # differential drive cannot turn on the spot), it backs up straight by one of
+    # orient_arc_starts, then along an arc: each positive back-up distance at each of these
+    # curvatures (1/m; the sign turns the heading), the swept path checked at
+    # orient_arc_samples poses along the arc; () disables the fallback
+    orient_arcs: tuple[float, ...] = (1.0, -1.0, 1.5, -1.5, 2.0, -2.0)
+    orient_arc_starts: tuple[float, ...] = (0.0, 0.3, 0.6)  # straight part before the arc (m)
+    orient_arc_samples: int = 16
     # run the orientation behaviour inside `step` (lax.cond); `batch_step` runs it in a
     # separate, compacted pass instead
     orient_in_step: bool = True
@@ -45,6 +53,11 @@ class SimConfig:
             raise ConfigError("SimConfig.orient_backups is empty: give at least (0.0,)")
         for b in self.orient_backups:
             check_real("SimConfig.orient_backups[i]", b, lo=-2.0, hi=2.0)
+        for c in self.orient_arcs:
+            check_real("SimConfig.orient_arcs[i]", c, lo=-10.0, hi=10.0)
+        for c in self.orient_arc_starts:
+            check_real("SimConfig.orient_arc_starts[i]", c, lo=0.0, hi=2.0)
+        check_int("SimConfig.orient_arc_samples", self.orient_arc_samples, lo=2, hi=1000)
         if self.orient_pass_size is not None:
             check_int("SimConfig.orient_pass_size", self.orient_pass_size, lo=1)
 

@@ -192,7 +192,7 @@ def test_command_writes_a_loadable_dataset(tmp_path, capsys):
         "trial": 6,
         "eval": ds.sizes["eval"],
         "condition": 6,  # the final evaluation's conditions, episodes and interval bounds
-        "episode": 20,
+        "episode": 32,
         "bound": 2,
     }
     for v in ["collided", "steps", "reinforcement", "td_error", "units", "distance", "speed"]:

@@ -694,5 +694,6 @@ def test_sigkill_then_resume_is_bit_identical(cli_env, tmp_path):
     arrays_identical(ref, out)
     a = json.loads((ref / "summary.json").read_text())
     b = json.loads((out / "summary.json").read_text())
-    a.pop("wall_seconds"), b.pop("wall_seconds")
+    for s in (a, b):  # wall times differ
+        s.pop("wall_seconds"), s["final_evaluation"].pop("seconds")
     assert a == b

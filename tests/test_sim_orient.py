@@ -24,26 +24,50 @@ def random_free_poses(params, n, seed, min_clear=0.0):
     return cand[c > min_clear][:n]
 
 
-def path_poses(start, new):
-    """Re-derive the executed motion (straight back-up along the heading, then a turn on the
-    spot) as finely sampled poses; also check that the move was along the heading."""
+CFG = sim.SimConfig()
+
+
+def path_poses(start, new, backup, cfg=CFG):
+    """Re-derive the executed motion — a straight back-up along the heading, or else an arc of
+    one of ``cfg.orient_arcs`` (found by its end point), then a turn on the spot — as finely
+    sampled poses."""
     start, new = np.asarray(start, np.float64), np.asarray(new, np.float64)
+    back = float(backup)
     u = np.array([math.cos(start[2]), math.sin(start[2])])
-    back = float(np.dot(start[:2] - new[:2], u))
-    np.testing.assert_allclose(start[:2] - back * u, new[:2], atol=1e-4)
-    poses = [np.r_[start[:2] - f * back * u, start[2]] for f in np.linspace(0, 1, 12)]
-    turn = (new[2] - start[2] + np.pi) % (2 * np.pi) - np.pi
-    poses += [np.r_[new[:2], start[2] + f * turn] for f in np.linspace(0, 1, 24)]
+    if np.allclose(start[:2] - back * u, new[:2], atol=1e-4):
+        poses = [np.r_[start[:2] - f * back * u, start[2]] for f in np.linspace(0, 1, 64)]
+        th_end = start[2]
+    else:
+
+        def arc(b0, k, f):  # straight b0 along the heading, then the arc's fraction f
+            s0 = jnp.asarray(np.r_[start[:2] - b0 * u, start[2]], jnp.float32)
+            return np.asarray(sim.arc_step(s0, -(back - b0), -(back - b0) * k, f), np.float64)
+
+        match = [
+            (b0, k)
+            for b0 in cfg.orient_arc_starts
+            for k in cfg.orient_arcs
+            if back - b0 > 0 and np.allclose(arc(b0, k, 1.0)[:2], new[:2], atol=1e-4)
+        ]
+        assert match, (start, new, back)  # neither straight nor one of the arcs
+        b0, k = match[0]
+        poses = [np.r_[start[:2] - f * b0 * u, start[2]] for f in np.linspace(0, 1, 16)]
+        poses += [arc(b0, k, f) for f in np.linspace(0, 1, 48)]
+        th_end = poses[-1][2]
+    turn = (new[2] - th_end + np.pi) % (2 * np.pi) - np.pi
+    poses += [np.r_[new[:2], th_end + f * turn] for f in np.linspace(0, 1, 24)]
     return np.array(poses)
 
 
-def check_paths(params, starts, news):
+def check_paths(params, starts, news, backups):
     """No contact anywhere along any executed path; returns final clearances and sonars."""
-    paths = np.stack([path_poses(a, b) for a, b in zip(np.asarray(starts), np.asarray(news))])
+    paths = np.stack(
+        [path_poses(a, b, c) for a, b, c in zip(np.asarray(starts), np.asarray(news), backups)]
+    )
     flat = jnp.asarray(paths.reshape(-1, 3), jnp.float32)
     cl = np.asarray(_clear(flat, params))
     cl = cl.reshape(paths.shape[:2])
-    assert np.all(cl > 0.0), cl.min()
+    assert np.all(cl > -1e-4), cl.min()  # the arcs are checked at samples: contact within 0.1 mm
     d = np.asarray(_sonar(jnp.asarray(news, jnp.float32), params))
     return cl[:, -1], d[:, :4]
 
@@ -56,10 +80,10 @@ def test_orientation_after_collisions_on_many_random_starts():
         keys = jax.random.split(jax.random.key(seed), len(poses))
         new, ok, backup, turn = _orient(keys, poses, jnp.array(True), p, cfg)
         ok = np.asarray(ok)
-        # a robot flush against a long wall or wedged in a corner can have no feasible move;
-        # then it stays (and reports ok=False, a trapped robot) - rare on random free starts
-        assert ok.mean() >= 0.98, ok.mean()
-        end_clear, d = check_paths(p, poses, new)
+        # with the arc back-ups every random free start is freed (straight back-ups alone
+        # left ~1 % trapped)
+        assert ok.mean() >= 0.995, ok.mean()
+        end_clear, d = check_paths(p, poses, new, np.asarray(backup))
         margin = float(p.orient_margin)
         # collision-free everywhere; the full margin except where only a tight pivot exists
         assert np.all(end_clear[ok] > 0.0)
@@ -84,7 +108,7 @@ def test_robot_flush_against_a_wall_is_not_trapped():
         jax.random.split(jax.random.key(0), 1), start, jnp.array(True), p, cfg
     )
     assert bool(ok[0]) and float(backup[0]) > 0.0
-    end_clear, d = check_paths(p, start, new)
+    end_clear, d = check_paths(p, start, new, np.asarray(backup))
     assert end_clear[0] > 0.0
     assert np.all(d[0] >= float(p.trigger_dist) + float(p.orient_margin) - 1e-4)
 
@@ -123,8 +147,55 @@ def test_timeout_rotation_is_uniform_and_collision_free():
     poses = random_free_poses(p, 200, 5, min_clear=0.3)
     keys = jax.random.split(jax.random.key(5), len(poses))
     new, ok, backup, turn = _orient(keys, poses, jnp.array(False), p, cfg)
-    check_paths(p, poses, new)
+    check_paths(p, poses, new, np.asarray(backup))
     tt = np.asarray(turn)[np.asarray(ok)]
     assert len(tt) > 150
     # roughly uniform on (-pi, pi): mean ~ 0, |turn| covers the whole range
     assert abs(tt.mean()) < 0.4 and np.abs(tt).max() > 2.8 and np.abs(tt).min() < 0.3
+
+
+def test_recorded_trapped_pose_is_freed_by_an_arc():
+    """Regression: a paper-mode run (32 seeds x 3,000 trials, seed 20, 1,518 consecutive
+    one-step trials) left the robot in the training world's top-right corner, facing the top
+    wall with the right wall 0.10 m from its side: no straight back-up gives a pivot (the side
+    wall stays 0.48 m from the centre, less than the circumscribed radius 0.53 m), so it was
+    trapped. An arc back-up moves it sideways and frees it."""
+    p = sim.make_params(sim.fit_world(sim.training_world()), config=sim.SimConfig(max_segments=24))
+    start = jnp.array([[9.523244857788086, 9.624865531921387, 1.5707142353057861]], jnp.float32)
+    keys = jax.random.split(jax.random.key(0), 1)
+    straight = sim.SimConfig(max_segments=24, orient_arcs=())
+    _, ok0, _, _ = _orient(keys, start, jnp.array(True), p, straight)
+    assert not bool(ok0[0])  # the old behaviour: trapped
+    cfg = sim.SimConfig(max_segments=24)
+    new, ok, backup, _ = _orient(keys, start, jnp.array(True), p, cfg)
+    assert bool(ok[0])
+    end_clear, d = check_paths(p, start, new, np.asarray(backup))
+    assert end_clear[0] >= float(p.orient_margin) - 1e-4
+    assert np.all(d[0] >= float(p.trigger_dist) + float(p.orient_margin) - 1e-4)
+
+
+def test_every_contact_pose_of_a_wall_run_is_freed():
+    """Poses a run reaches: from random free poses, drive straight ahead until the bumper
+    stops the robot against a wall (or a corner); the orientation behaviour frees every one."""
+    env = sim.LabmateEnv()
+    for world, seed in ((sim.training_world(), 3), (sim.test_world(), 4)):
+        p = sim.make_params(world)
+        poses = random_free_poses(p, 160, seed, min_clear=0.05)
+        vel = jnp.zeros((len(poses), 2))
+
+        def bump(pose, v, p=p):
+            def body(c, _):
+                q, vv = c
+                q, vv, _, _ = sim.drive(q, vv, jnp.array([0.5, 0.0]), p, env.config.n_substeps)
+                return (q, vv), None
+
+            return jax.lax.scan(body, (pose, v), None, length=400)[0][0]
+
+        contact = jax.jit(jax.vmap(bump))(poses, vel)
+        assert np.all(np.asarray(_clear(contact, p)) < 0.02)  # against a wall
+        keys = jax.random.split(jax.random.key(seed), len(poses))
+        new, ok, backup, _ = _orient(keys, contact, jnp.array(True), p, sim.SimConfig())
+        assert np.all(np.asarray(ok)), np.asarray(contact)[~np.asarray(ok)]
+        end_clear, d = check_paths(p, contact, new, np.asarray(backup))
+        assert np.all(end_clear > 0.0)
+        assert np.all(d >= float(p.trigger_dist) + float(p.orient_margin) - 1e-4)

@@ -185,8 +185,11 @@ _KEYS: list[Key] = [
     Key("criterion", "speed", 0.1, False, range=(0.0, 10.0, False, False), help="m/s"),
     Key("criterion", "collisions_per_100m", 5.0, False, range=(0.0, 1e6, False, False)),
     # [decision] the final evaluation (experiments.avoidance.evaluation): K episodes per seed
-    # and condition, of run.eval_steps steps each, from K start poses (sim.free_poses)
-    Key("evaluation", "episodes", 20, True, "int", (0, 10_000), help="episodes per seed (0: none)"),
+    # and condition, of run.eval_steps steps each, from K start poses (sim.free_poses). K = 32
+    # from the split-half study of python -m experiments.eval_variance (README): with 150 s
+    # episodes two disjoint sets of K episodes agree on a seed's verdict 65 % of the time at
+    # K = 1, 82 % at K = 16 and 85 % at K = 32; longer episodes buy about as much per step
+    Key("evaluation", "episodes", 32, True, "int", (0, 10_000), help="episodes per seed (0: none)"),
     Key("evaluation", "pose_seed", 0, True, "int", (0, 2**31 - 1), help="seed of the start poses"),
     Key("run", "seeds", 16, True, "int", (1, 1_000_000)),
     Key("run", "trials", 1000, True, "int", (1, 10_000_000), help="training trials per seed"),

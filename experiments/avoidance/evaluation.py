@@ -3,7 +3,8 @@
 One stochastic 150 s episode per evaluation cannot tell a lasting policy from a lucky draw
 (DESIGN §10: controllers frozen when they first passed passed their later re-evaluations with
 median probability 0.10). After training, every seed's frozen controller therefore drives
-``evaluation.episodes`` (K) episodes of ``run.eval_steps`` controller steps at once (vmapped),
+``evaluation.episodes`` (K, 32 by default: see the variance study in the README) episodes of
+``run.eval_steps`` controller steps at once (vmapped),
 from K different start poses (:func:`sim.free_poses`: the world's start and K − 1 free poses
 reachable from it, the same for every seed), in the **test** and in the **training** world, with
 the **mean action** u = μ and with **sampled actions** u ~ N(μ, σ²) (eq. 10). The simulator's
