@@ -46,7 +46,7 @@ def episodes_of(out: Path, n_episodes: int, length: int) -> dict:
     agent_p = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), params["agent"])
     poses = poses_of(cfg)["sim_test"]
     tot = prog.run_episodes(
-        "mean", (jax.device_put(agents), agent_p), params["sim_test"], poses, keys, length
+        "mean", jax.device_put(agents), agent_p, params["sim_test"], poses, keys, length
     )
     tot["dt"] = float(np.asarray(params["sim_test"].dt))
     tot["criterion"] = cfg["criterion"]

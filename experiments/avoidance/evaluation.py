@@ -58,6 +58,24 @@ def _per_run(tree, n: int, batched: bool):
     return jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), tree)
 
 
+def same_slots(p_a, p_b):
+    """Both worlds padded to the same number of wall slots (masked), so one compiled
+    evaluation program serves both; a padded world gives the same distances."""
+    n = max(p_a.world.walls.shape[-3], p_b.world.walls.shape[-3])
+
+    def pad(p):
+        w = p.world
+        extra = n - w.walls.shape[-3]
+        if extra == 0:
+            return p
+        lead = w.walls.ndim - 3
+        walls = jnp.pad(w.walls, [(0, 0)] * lead + [(0, extra), (0, 0), (0, 0)])
+        valid = jnp.pad(w.valid, [(0, 0)] * lead + [(0, extra)])
+        return p.replace(world=w.replace(walls=walls, valid=valid))
+
+    return pad(p_a), pad(p_b)
+
+
 def run_final_evaluation(prog, agents, params, skeys, cfg: dict) -> dict:
     """Episode totals ``{condition: {distance, collisions, steps}}`` (host arrays ``[R, K]``)
     of the frozen ``agents`` (a leading run axis) under every condition of :data:`CONDITIONS`.
@@ -66,8 +84,10 @@ def run_final_evaluation(prog, agents, params, skeys, cfg: dict) -> dict:
     n_steps = cfg["run"]["eval_steps"]
     poses = poses_of(cfg)
     n = skeys.shape[0]
-    batched = prog.st.batched
-    agent_p = _per_run(params["agent"], n, batched)
+    agent_p = _per_run(params["agent"], n, prog.st.batched)
+    worlds = dict(
+        zip(("sim_train", "sim_test"), same_slots(params["sim_train"], params["sim_test"]))
+    )
     out = {}
     for i, (name, (world, policy)) in enumerate(CONDITIONS.items()):
         keys = jax.vmap(
@@ -75,9 +95,9 @@ def run_final_evaluation(prog, agents, params, skeys, cfg: dict) -> dict:
                 lambda e: jax.random.fold_in(jax.random.fold_in(kk, 977 + i), e)
             )(jnp.arange(k))
         )(skeys)
-        p_sim = params[world]
-        pargs = _per_run(p_sim, n, batched) if policy == "wanderer" else (agents, agent_p)
-        out[name] = prog.run_episodes(policy, pargs, p_sim, poses[world], keys, n_steps)
+        out[name] = prog.run_episodes(
+            policy, agents, agent_p, worlds[world], poses[world], keys, n_steps
+        )
     return out
 
 

@@ -292,17 +292,22 @@ class Program:
 
     # ---- the final evaluation: K episodes per run at once -------------------------------------
 
-    def episodes(self, policy, pargs, p_sim, poses, keys, n_steps: int):
+    POLICIES = ("mean", "sample", "wanderer")
+
+    def episodes(self, agents, p_agent, p_sim, poses, keys, which, n_steps: int):
         """Frozen-policy episodes: for run ``r`` and start pose ``k``, ``n_steps`` controller
         steps from ``poses[k]`` in ``p_sim``'s world; a trial that ends (collision or time-out)
-        is followed by the orientation behaviour, as in training. ``policy(parg, obs, key) ->
-        u`` with ``parg`` one run's entry of ``pargs`` (a pytree with a leading run axis, or
-        ``None``); ``p_sim`` per run when ``st.batched``. ``keys[R, K, 2]``. Returns host-side
-        totals ``{distance, collisions, steps}`` of shape ``[R, K]``. Unjitted; see
-        :meth:`run_episodes`."""
+        is followed by the orientation behaviour, as in training. ``which`` (traced, an index
+        into :data:`POLICIES`): the controller's mean action u = μ, a sampled action
+        u ~ N(μ, σ²) (eq. 10), or the simulator's hand-coded wanderer. ``agents`` and
+        ``p_agent`` have a leading run axis; ``p_sim`` too when ``st.batched``; ``keys[R, K,
+        2]``. Returns totals ``{distance, collisions, steps}`` of shape ``[R, K]``. Unjitted;
+        see :meth:`run_episodes`."""
+        from sim.render import wander_policy
+
         r, k = keys.shape[:2]
         b = r * k
-        env = self.env
+        env, ctl = self.env, self.ctl
         if self.st.batched:  # one parameter set per run -> per episode
             p_flat = jax.tree.map(lambda x: jnp.repeat(x, k, axis=0), p_sim)
             p_ax = 0
@@ -316,14 +321,20 @@ class Program:
             at = p.replace(world=p.world.replace(start=pose), heading_jitter=0.0 * p.dt)
             return env.reset(jax.random.fold_in(key, 13), at)[1]
 
+        def controller(agent, pa, obs, key):
+            mu, sigma, _, _ = ctl.policy(agent, obs, pa)
+            return jnp.where(which == 0, mu, mu + sigma * jax.random.normal(key, mu.shape))
+
+        act = jax.vmap(jax.vmap(controller, in_axes=(None, None, 0, 0)), in_axes=(0, 0, 0, 0))
+        wander = jax.vmap(wander_policy, in_axes=(0, p_ax))
         states = jax.vmap(start, in_axes=(0, 0, p_ax))(kflat, pose, p_flat)
-        act = jax.vmap(jax.vmap(policy, in_axes=(None, 0, 0)), in_axes=(0, 0, 0))
 
         def body(c, t):
             states, tot = c
             kt = jax.vmap(lambda kk: jax.random.split(jax.random.fold_in(kk, t)))(kflat)
-            obs = states.readings.reshape(r, k, -1)
-            u = act(pargs, obs, kt[:, 0].reshape(r, k, 2)).reshape(b, -1)
+            obs = states.readings
+            u = act(agents, p_agent, obs.reshape(r, k, -1), kt[:, 0].reshape(r, k, 2))
+            u = jnp.where(which == 2, wander(obs, p_flat), u.reshape(b, -1))
             _, states, _, _, info = env.batch_step(kt[:, 1], states, u, p_flat, params_axis=p_ax)
             tot = {
                 "distance": tot["distance"] + info["distance"],
@@ -337,37 +348,20 @@ class Program:
         (_, tot), _ = jax.lax.scan(body, (states, tot0), jnp.arange(n_steps))
         return jax.tree.map(lambda x: x.reshape(r, k), tot)
 
-    def run_episodes(self, which: str, pargs, p_sim, poses, keys, n_steps: int):
-        """:meth:`episodes` jitted (and sharded over the run axis), for the policy ``which``:
-        ``"mean"`` (the controller's prototypical action u = μ), ``"sample"`` (u ~ N(μ, σ²),
-        eq. 10) with ``pargs = (agents, agent params)``, or ``"wanderer"`` (the simulator's
-        hand-coded wanderer, ``pargs = p_sim``). Host arrays ``[R, K]``."""
-        from sim.render import wander_policy
-
-        ctl = self.ctl
-
-        def controller(mean):
-            def policy(parg, obs, key):
-                agent, p_agent = parg
-                mu, sigma, _, _ = ctl.policy(agent, obs, p_agent)
-                return mu if mean else mu + sigma * jax.random.normal(key, mu.shape)
-
-            return policy
-
-        policies = {
-            "mean": controller(True),
-            "sample": controller(False),
-            "wanderer": lambda p, obs, key: wander_policy(obs, p),
-        }
-        fkey = ("episodes", which, n_steps, keys.shape[1])
+    def run_episodes(self, policy: str, agents, p_agent, p_sim, poses, keys, n_steps: int):
+        """:meth:`episodes` jitted (and sharded over the run axis) for ``policy`` in
+        :data:`POLICIES`: one compilation serves every policy, and every world whose walls
+        have the same number of slots. Host arrays ``[R, K]``."""
+        fkey = ("episodes", n_steps)
         if fkey not in self._chunks:
-            f = functools.partial(self.episodes, policies[which], n_steps=n_steps)
+            f = functools.partial(self.episodes, n_steps=n_steps)
             self._chunks[fkey] = jax.jit(self._sharded_episodes(f))
-        return jax.device_get(self._chunks[fkey](pargs, p_sim, poses, keys))
+        which = jnp.asarray(self.POLICIES.index(policy), jnp.int32)
+        return jax.device_get(self._chunks[fkey](agents, p_agent, p_sim, poses, keys, which))
 
     def _sharded_episodes(self, fn):
-        """``fn(pargs, p_sim, poses, keys)`` split over the devices along the run axis (the
-        poses are shared)."""
+        """``fn(agents, p_agent, p_sim, poses, keys, which)`` split over the devices along the
+        run axis (the poses and the policy index are shared)."""
         if self.st.n_devices <= 1:
             return fn
         from jax.sharding import Mesh
@@ -378,7 +372,7 @@ class Program:
         return jax.shard_map(
             fn,
             mesh=mesh,
-            in_specs=(P("runs"), p_spec, P(), P("runs")),
+            in_specs=(P("runs"), P("runs"), p_spec, P(), P("runs"), P()),
             out_specs=P("runs"),
             check_vma=False,
         )
