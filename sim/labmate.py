@@ -192,7 +192,7 @@ def orient_pose(
     arcs in a second compacted pass). With ``arcs=True`` — the fallback when no straight
     back-up frees the robot, e.g. flush against a side wall, where a differential drive cannot
     turn on the spot — the back-up is a straight part of ``config.orient_arc_starts`` metres
-    followed by an arc (every positive distance of ``orient_backups`` at every curvature of
+    followed by an arc (every length of ``config.orient_arc_lengths`` at every curvature of
     ``config.orient_arcs``) whose swept footprint is checked at ``orient_arc_samples`` poses
     along it; the arc moves the pivot sideways, and the turn counts from the arc's end heading.
     [decision]
@@ -239,10 +239,7 @@ def orient_pose(
         pivot = jnp.where(any_b, pivots[ib], pose[:2])
     else:
         grid = np.meshgrid(
-            config.orient_arc_starts,
-            [d for d in config.orient_backups if d > 0],
-            config.orient_arcs,
-            indexing="ij",
+            config.orient_arc_starts, config.orient_arc_lengths, config.orient_arcs, indexing="ij"
         )
         pre, dist, kap = (jnp.asarray(x, jnp.float32).ravel() for x in grid)
         frac = jnp.linspace(0.0, 1.0, config.orient_arc_samples + 1, dtype=jnp.float32)[1:]

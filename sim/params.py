@@ -31,12 +31,14 @@ class SimConfig:
     orient_backups: tuple[float, ...] = (0.0, 0.15, 0.3, 0.45, 0.6, -0.15, -0.3, 0.9, -0.6, -0.9)
     # [decision] when no straight back-up frees the robot (flush against a side wall a
     # differential drive cannot turn on the spot), it backs up straight by one of
-    # orient_arc_starts, then along an arc: each positive back-up distance at each of these
+    # orient_arc_starts, then along an arc of each of orient_arc_lengths at each of these
     # curvatures (1/m; the sign turns the heading), the swept path checked at
-    # orient_arc_samples poses along the arc; () disables the fallback
-    orient_arcs: tuple[float, ...] = (1.0, -1.0, 1.5, -1.5, 2.0, -2.0)
+    # orient_arc_samples poses along the arc; () disables the fallback. A small set: under
+    # vmap (e.g. jax.vmap(env.step)) every robot pays for every arc sample on every step
+    orient_arcs: tuple[float, ...] = (1.5, -1.5)
     orient_arc_starts: tuple[float, ...] = (0.0, 0.3, 0.6)  # straight part before the arc (m)
-    orient_arc_samples: int = 16
+    orient_arc_lengths: tuple[float, ...] = (0.3, 0.6)  # length of the arc (m)
+    orient_arc_samples: int = 8
     # run the orientation behaviour inside `step` (lax.cond); `batch_step` runs it in a
     # separate, compacted pass instead
     orient_in_step: bool = True
@@ -57,6 +59,8 @@ class SimConfig:
             check_real("SimConfig.orient_arcs[i]", c, lo=-10.0, hi=10.0)
         for c in self.orient_arc_starts:
             check_real("SimConfig.orient_arc_starts[i]", c, lo=0.0, hi=2.0)
+        for c in self.orient_arc_lengths:
+            check_real("SimConfig.orient_arc_lengths[i]", c, lo=0.0, hi=2.0, lo_open=True)
         check_int("SimConfig.orient_arc_samples", self.orient_arc_samples, lo=2, hi=1000)
         if self.orient_pass_size is not None:
             check_int("SimConfig.orient_pass_size", self.orient_pass_size, lo=1)

@@ -47,7 +47,7 @@ def path_poses(start, new, backup, cfg=CFG):
             (b0, k)
             for b0 in cfg.orient_arc_starts
             for k in cfg.orient_arcs
-            if back - b0 > 0 and np.allclose(arc(b0, k, 1.0)[:2], new[:2], atol=1e-4)
+            if back - b0 > 1e-6 and np.allclose(arc(b0, k, 1.0)[:2], new[:2], atol=1e-4)
         ]
         assert match, (start, new, back)  # neither straight nor one of the arcs
         b0, k = match[0]
