@@ -93,10 +93,12 @@ class Program:
         self._eval_jit = None
         self.init = jax.jit(self._sharded(self.init_runs, n_args=2))
 
-    def _sharded(self, fn, n_args: int):
-        """``fn(*run_batched_args, params)`` split over ``st.n_devices`` local devices along the
-        run axis with ``jax.shard_map`` (identity for one device). Every argument but the last
-        has a leading run axis; ``params`` has one too when ``st.batched``."""
+    def _sharded(self, fn, n_args: int, shared: tuple[int, ...] = ()):
+        """``fn(*run_batched_args, params, ...)`` split over ``st.n_devices`` local devices
+        along the run axis with ``jax.shard_map`` (identity for one device). The first
+        ``n_args - 1`` arguments have a leading run axis; argument ``n_args - 1`` is the traced
+        parameters (a run axis too when ``st.batched``); later arguments have a run axis
+        unless their index is in ``shared`` (every device gets those whole)."""
         if self.st.n_devices <= 1:
             return fn
         from jax.sharding import Mesh
@@ -104,12 +106,11 @@ class Program:
 
         mesh = Mesh(np.array(jax.local_devices()[: self.st.n_devices]), ("runs",))
         p_spec = P("runs") if self.st.batched else P()
+        n_total = max([n_args, *(i + 1 for i in shared)])
+        specs = [P() if i in shared else P("runs") for i in range(n_total)]
+        specs[n_args - 1] = p_spec
         return jax.shard_map(
-            fn,
-            mesh=mesh,
-            in_specs=(P("runs"),) * (n_args - 1) + (p_spec,),
-            out_specs=P("runs"),
-            check_vma=False,
+            fn, mesh=mesh, in_specs=tuple(specs), out_specs=P("runs"), check_vma=False
         )
 
     def chunk(self, carry, keys, params, sim_key: str, n_steps: int, learn: bool, record: bool):
@@ -355,27 +356,10 @@ class Program:
         fkey = ("episodes", n_steps)
         if fkey not in self._chunks:
             f = functools.partial(self.episodes, n_steps=n_steps)
-            self._chunks[fkey] = jax.jit(self._sharded_episodes(f))
+            # (agents, p_agent, p_sim, poses, keys, which): the poses and the policy are shared
+            self._chunks[fkey] = jax.jit(self._sharded(f, n_args=3, shared=(3, 5)))
         which = jnp.asarray(self.POLICIES.index(policy), jnp.int32)
         return jax.device_get(self._chunks[fkey](agents, p_agent, p_sim, poses, keys, which))
-
-    def _sharded_episodes(self, fn):
-        """``fn(agents, p_agent, p_sim, poses, keys, which)`` split over the devices along the
-        run axis (the poses and the policy index are shared)."""
-        if self.st.n_devices <= 1:
-            return fn
-        from jax.sharding import Mesh
-        from jax.sharding import PartitionSpec as P
-
-        mesh = Mesh(np.array(jax.local_devices()[: self.st.n_devices]), ("runs",))
-        p_spec = P("runs") if self.st.batched else P()
-        return jax.shard_map(
-            fn,
-            mesh=mesh,
-            in_specs=(P("runs"), P("runs"), p_spec, P(), P("runs"), P()),
-            out_specs=P("runs"),
-            check_vma=False,
-        )
 
     def trajectory(self, agent, params, sim_key: str, key, n_steps: int, learn: bool):
         """Poses and collision flags of one robot driven by ``agent`` (a single seed's
