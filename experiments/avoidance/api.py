@@ -22,7 +22,13 @@ import numpy as np
 from dcsjax import results as R
 from experiments.avoidance import driver
 from experiments.avoidance.build import build_params
-from experiments.avoidance.config import DEFAULTS, resolve_config, static_of, update_config
+from experiments.avoidance.config import (
+    DEFAULTS,
+    resolve_config,
+    static_of,
+    update_config,
+    with_defaults,
+)
 from experiments.avoidance.outdir import claim
 from experiments.avoidance.program import EVAL_VARS, get_program
 from experiments.avoidance.results import explain, load_agents
@@ -179,7 +185,7 @@ def train_or_load(out, config: dict | str | Path | None = None, **settings):
     out = Path(out)
     if (out / "results.npz").exists():
         ds = load(out)
-        diff = config_diff(cfg, json.loads(ds.attrs["config"]), "config")
+        diff = config_diff(cfg, with_defaults(json.loads(ds.attrs["config"])), "config")
         if diff:
             raise ConfigError(f"{out} holds a run of another configuration ({', '.join(diff)})")
         return ds

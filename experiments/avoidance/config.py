@@ -184,6 +184,19 @@ _KEYS: list[Key] = [
     # 0-6.4 collisions per 100 m in the training world; 1.7-57 in the test world, 8 seeds)
     Key("criterion", "speed", 0.1, False, range=(0.0, 10.0, False, False), help="m/s"),
     Key("criterion", "collisions_per_100m", 5.0, False, range=(0.0, 1e6, False, False)),
+    # [decision] the paper's "end of training" (§4) as a per-seed rule: a seed stops learning
+    # (its controller is frozen; it keeps driving to its trial count) at the first periodic
+    # check that meets the criterion. The check, not the single-episode evaluation, decides:
+    # one 150 s episode is a coin toss (DESIGN §10)
+    Key(
+        "criterion",
+        "early_stop",
+        0.0,
+        False,
+        range=(0.0, 1.0, False, False),
+        help="variant: 1 = a seed stops learning at the first check that meets the criterion "
+        "(needs evaluation.check_episodes > 0); 0 = paper mode",
+    ),
     # [decision] the final evaluation (experiments.avoidance.evaluation): K episodes per seed
     # and condition, of run.eval_steps steps each, from K start poses (sim.free_poses). K = 32
     # from the split-half study of python -m experiments.eval_variance (README): with 150 s
@@ -191,6 +204,27 @@ _KEYS: list[Key] = [
     # K = 1, 82 % at K = 16 and 85 % at K = 32; longer episodes buy about as much per step
     Key("evaluation", "episodes", 32, True, "int", (0, 10_000), help="episodes per seed (0: none)"),
     Key("evaluation", "pose_seed", 0, True, "int", (0, 2**31 - 1), help="seed of the start poses"),
+    # [decision] the periodic check: the final evaluation's headline condition (mean action,
+    # test world, pooled episodes from fixed start poses) on fewer episodes, every few chunks;
+    # off by default (paper mode pays nothing for it)
+    Key(
+        "evaluation",
+        "check_episodes",
+        0,
+        True,
+        "int",
+        (0, 10_000),
+        help="episodes of the periodic check (mean action, test world; 0: no check)",
+    ),
+    Key(
+        "evaluation",
+        "check_every",
+        10,
+        True,
+        "int",
+        (1, 1_000_000),
+        help="chunks between periodic checks",
+    ),
     Key("run", "seeds", 16, True, "int", (1, 1_000_000)),
     Key("run", "trials", 1000, True, "int", (1, 10_000_000), help="training trials per seed"),
     Key("run", "root_seed", 0, True, "int", (0, 2**31 - 1)),
@@ -317,6 +351,21 @@ def update_config(cfg: dict, data: dict) -> dict:
     return cfg
 
 
+def with_defaults(cfg):
+    """A saved configuration with the keys added since it was written set to their defaults.
+    [decision] A key added to the schema defaults to the behaviour before it (a variant off,
+    no check), so an older run's configuration means the same with it; resuming and comparing
+    an older results directory therefore works. Anything but a dict of sections is returned
+    unchanged (the callers' checks then name it)."""
+    if not isinstance(cfg, dict) or not all(isinstance(cfg.get(s), dict) for s in SCHEMA):
+        return cfg
+    out = copy.deepcopy(cfg)
+    for sec, keys in DEFAULTS.items():
+        for name, v in keys.items():
+            out[sec].setdefault(name, v)
+    return out
+
+
 def validate_config(cfg: dict) -> None:
     """Check every key against the schema; the libraries then check their own fields (names
     prefixed like ``ReinforceParams.beta``) when the parameters are built."""
@@ -330,6 +379,11 @@ def validate_config(cfg: dict) -> None:
             if name not in cfg[sec]:
                 raise ConfigError(f"{key.dotted} is missing")
             _check(key, cfg[sec][name])
+    if cfg["criterion"]["early_stop"] > 0 and cfg["evaluation"]["check_episodes"] == 0:
+        raise ConfigError(
+            f"criterion.early_stop = {cfg['criterion']['early_stop']} needs periodic checks: "
+            "set evaluation.check_episodes to a value in [1, 10000] (e.g. 8)"
+        )
     from experiments.avoidance.build import build_params
 
     build_params(cfg, check_only=True)
@@ -371,6 +425,7 @@ class Static:
     n_max: int
     kohonen: str
     max_segments: int
+    check_episodes: int = 0  # > 0: the carry holds a per-run "frozen" flag (early stopping)
     # [decision] False: one set of hyper-parameters shared by every seed (broadcast, in_axes
     # None). True: every leaf of the traced parameters has a leading run axis (a sweep: grid
     # points x seeds flattened into one batch), vmapped with in_axes 0.
@@ -390,4 +445,5 @@ def static_of(cfg: dict) -> Static:
         n_max=c["n_max"],
         kohonen=c["kohonen"],
         max_segments=r["max_segments"],
+        check_episodes=cfg["evaluation"]["check_episodes"],
     )

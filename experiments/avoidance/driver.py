@@ -21,8 +21,8 @@ import numpy as np
 
 from dcsjax import results as R
 from experiments.avoidance.build import build_params
-from experiments.avoidance.config import Static, static_of
-from experiments.avoidance.evaluation import run_final_evaluation
+from experiments.avoidance.config import Static, static_of, with_defaults
+from experiments.avoidance.evaluation import run_check, run_final_evaluation
 from experiments.avoidance.program import get_program
 from experiments.avoidance.summary import criterion_counts
 
@@ -111,7 +111,7 @@ def _resume_state(job: Job, prog, check_cfg: dict, n_chunks_max: int, log, prefi
     template = real(jax.device_get(prog.init(job.skeys, job.params)))
     carry, meta = R.load_checkpoint(job.ckpt, template)
     carry = pad_runs(carry, job.st.n_seeds - job.n_real)
-    if meta.get("config") != check_cfg:
+    if with_defaults(meta.get("config")) != check_cfg:
         raise R.ResultsError(
             f"{job.ckpt.parent}: the checkpoint was written with a different configuration; "
             "resume with the same options (the saved config is in config.json)"
@@ -176,16 +176,25 @@ def run(
             if st.eval_steps > 0:
                 e = prog.evaluate(carry, chunk_keys(skeys, chunk, 1), params)
                 ev.update({k: np.asarray(v)[:n_real].tolist() for k, v in e.items()})
+            every = cfg["evaluation"]["check_every"]
+            if st.check_episodes and (chunk + 1) % every == 0:
+                carry, ev["check"] = _check(prog, carry, params, skeys, cfg, chunk // every)
+                ev["check"] = {k: np.asarray(v)[:n_real].tolist() for k, v in ev["check"].items()}
             evals.append(ev)
             dt = time.perf_counter() - t0
             div = np.asarray(carry["agent"].diverged)[:n_real]
             now, ever = criterion_counts(evals, st.trials)  # as the summary counts them
+            stopped = (
+                f"stopped early {int(np.asarray(carry['frozen'])[:n_real].sum())} | "
+                if "frozen" in carry
+                else ""
+            )
             frac = float(trials.clip(max=st.trials).sum()) / (st.trials * n_real)
             log(
                 f"{prefix}chunk {chunk:4d} |{_bar(frac)}| trials {int(trials.min())}/"
                 f"{int(np.median(trials))}/{int(trials.max())} of {st.trials} (min/median/max) | "
                 f"met the criterion: at the last evaluation {now}, ever {ever} of {n_real} | "
-                f"diverged {int(div.sum())} | "
+                f"diverged {int(div.sum())} | {stopped}"
                 f"{st.chunk_steps * st.n_seeds / dt:,.0f} agent-steps/s",
             )
             if job.ckpt is not None:
@@ -226,6 +235,20 @@ def run(
         out["final_seconds"] = time.perf_counter() - t0
         log(f"{prefix}final evaluation: {out['final_seconds']:.1f} s")
     return out
+
+
+def _check(prog, carry, params, skeys, cfg: dict, index: int):
+    """The periodic check (:func:`~experiments.avoidance.evaluation.run_check`) and early
+    stopping: where ``criterion.early_stop`` is on, a seed that meets the criterion is frozen
+    from now on (its trials go on, learning off). Returns the carry and the check's arrays."""
+    check = run_check(prog, carry["agent"], params, skeys, cfg, index)
+    stop = np.broadcast_to(
+        np.asarray(params["criterion"]["early_stop"]) > 0.5, check["meets"].shape
+    )
+    if stop.any():
+        frozen = carry["frozen"] | jnp.asarray(check["meets"] & stop)
+        carry = {**carry, "frozen": jax.device_put(frozen, carry["frozen"].sharding)}
+    return carry, check
 
 
 def _bar(frac: float, width: int = 20) -> str:

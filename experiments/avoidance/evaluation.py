@@ -40,9 +40,10 @@ N_BOOT = 1000
 BOOT_SEED = 20261215  # [decision] a fixed seed: the intervals are reproducible
 
 
-def poses_of(cfg: dict) -> dict:
-    """The K start poses per world (the same for every seed and every grid point)."""
-    k = cfg["evaluation"]["episodes"]
+def poses_of(cfg: dict, k: int | None = None) -> dict:
+    """The K start poses per world (the same for every seed and every grid point); ``k``
+    defaults to ``evaluation.episodes``."""
+    k = cfg["evaluation"]["episodes"] if k is None else k
     seed = cfg["evaluation"]["pose_seed"]
     train, test = load_worlds(cfg)
     return {
@@ -101,6 +102,56 @@ def run_final_evaluation(prog, agents, params, skeys, cfg: dict) -> dict:
     return out
 
 
+def run_check(prog, agents, params, skeys, cfg: dict, index: int) -> dict:
+    """The periodic check number ``index`` (early stopping, ``criterion.early_stop``): the
+    headline condition (mean action, test world) on ``evaluation.check_episodes`` episodes of
+    ``run.eval_steps`` steps from fixed start poses. Per run (host arrays): pooled ``speed``,
+    ``collisions_per_100m`` and ``meets``, as :func:`metrics` pools them."""
+    k = cfg["evaluation"]["check_episodes"]
+    world, policy = CONDITIONS[HEADLINE]
+    n = skeys.shape[0]
+    keys = jax.vmap(
+        lambda kk: jax.vmap(
+            lambda e: jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(kk, 1999), index), e)
+        )(jnp.arange(k))
+    )(skeys)
+    tot = prog.run_episodes(
+        policy,
+        agents,
+        _per_run(params["agent"], n, prog.st.batched),
+        params[world],
+        poses_of(cfg, k)[world],
+        keys,
+        cfg["run"]["eval_steps"],
+    )
+    speed, c100 = pooled(tot, params[world].dt)
+    return {
+        "speed": speed,
+        "collisions_per_100m": c100,
+        "meets": meets_criterion(speed, c100, params["criterion"]),
+    }
+
+
+def pooled(totals: dict, dt) -> tuple[np.ndarray, np.ndarray]:
+    """Per run, over its episodes (``totals`` arrays ``[R, K]``): mean speed (m/s: distance
+    over driving time) and collisions per 100 m (collisions over max(distance, 1 m))."""
+    dt = np.asarray(dt, np.float64).reshape(-1, 1) if np.ndim(dt) else float(dt)
+    d = np.asarray(totals["distance"], np.float64)
+    c = np.asarray(totals["collisions"], np.float64)
+    t = np.asarray(totals["steps"], np.float64) * dt
+    return d.sum(1) / np.maximum(t.sum(1), 1e-9), 100.0 * c.sum(1) / np.maximum(d.sum(1), 1.0)
+
+
+def meets_criterion(speed, c100, criterion: dict):
+    """Speed ≥ ``criterion.speed`` and collisions per 100 m ≤ ``criterion.collisions_per_100m``
+    (thresholds scalar or per run; ``speed`` ``[R]`` or ``[R, C]``)."""
+    speed, c100 = np.asarray(speed), np.asarray(c100)
+    shape = (-1,) + (1,) * (speed.ndim - 1)
+    lo = np.asarray(criterion["speed"], np.float64).reshape(shape)
+    hi = np.asarray(criterion["collisions_per_100m"], np.float64).reshape(shape)
+    return (speed >= lo) & (c100 <= hi)
+
+
 def metrics(totals: dict, dt, criterion: dict) -> dict:
     """Per run and condition: pooled speed and collisions per 100 m with 95 % bootstrap
     intervals over episodes, and whether the criterion is met. Arrays ``[R, C]`` (and
@@ -115,15 +166,14 @@ def metrics(totals: dict, dt, criterion: dict) -> dict:
         d = np.asarray(totals[name]["distance"], np.float64)
         c = np.asarray(totals[name]["collisions"], np.float64)
         t = np.asarray(totals[name]["steps"], np.float64) * dt
-        speed.append(d.sum(1) / np.maximum(t.sum(1), 1e-9))
-        c100.append(100.0 * c.sum(1) / np.maximum(d.sum(1), 1.0))
+        sp, cc = pooled(totals[name], dt)
+        speed.append(sp)
+        c100.append(cc)
         bd, bc, bt = d[:, idx].sum(-1), c[:, idx].sum(-1), t[:, idx].sum(-1)  # [R, B]
         speed_ci.append(np.percentile(bd / np.maximum(bt, 1e-9), [2.5, 97.5], axis=1).T)
         c100_ci.append(np.percentile(100.0 * bc / np.maximum(bd, 1.0), [2.5, 97.5], axis=1).T)
     speed, c100 = np.stack(speed, 1), np.stack(c100, 1)
-    lo_speed = np.asarray(criterion["speed"], np.float64).reshape(-1, 1)
-    hi_c100 = np.asarray(criterion["collisions_per_100m"], np.float64).reshape(-1, 1)
-    meets = (speed >= lo_speed) & (c100 <= hi_c100)
+    meets = meets_criterion(speed, c100, criterion)
     return {
         "speed": speed.astype(np.float32),
         "collisions_per_100m": c100.astype(np.float32),

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from dcsjax.results import read_json_object
 from dcsjax.validation import ConfigError
+from experiments.avoidance.config import with_defaults
 
 LOCK = ".lock"
 
@@ -76,6 +77,8 @@ def claim(out: Path | None, resume: bool, overwrite: bool, expect: dict):
             if not (out / "config.json").exists() or not any(out.glob("checkpoint*.json")):
                 raise ConfigError(f"--resume: {out} has no checkpoint to resume from")
             saved = read_json_object(out / "config.json", "a run's configuration")
+            if "config" in saved:
+                saved["config"] = with_defaults(saved["config"])
             diff = [
                 d.removeprefix("config.")
                 for name, want in expect.items()

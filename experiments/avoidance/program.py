@@ -138,7 +138,11 @@ class Program:
         def one(key, p):
             k = jax.random.fold_in(key, 7)
             agent = initial_agent(self.ctl, p)
-            return fresh_carry(self.env, k, agent, p["sim_train"], self.st.trials)
+            c = fresh_carry(self.env, k, agent, p["sim_train"], self.st.trials)
+            if self.st.check_episodes:
+                # early stopping (criterion.early_stop): set by the driver after a check
+                c["frozen"] = jnp.zeros((), bool)
+            return c
 
         return jax.vmap(one, in_axes=(0, self.p_ax))(seed_keys, params)
 
@@ -160,6 +164,9 @@ class Program:
             )
             k_agent, k_env, k_or = k[:, 0], k[:, 1], k[:, 2]
             active = c["trial"] < target if record else jnp.ones((n,), bool)
+            learns = active & learn
+            if "frozen" in c:  # a seed stopped early drives on without learning
+                learns = learns & ~c["frozen"]
             # 1. the agent sees s_t and r(t), learns from δ(t), draws u_t
             step = functools.partial(ctl.step, grow=False)
             agent, u, info, req = jax.vmap(step, in_axes=(0, 0, 0, 0, 0, 0, p_ax, 0))(
@@ -170,7 +177,7 @@ class Program:
                 c["done"],
                 c["terminal"],
                 p_agent,
-                active & learn,
+                learns,
             )
             # growth only for the agents that may insert (a compacted pass; the same result)
             agent = ctl.grow_where(agent, req, p_agent, params_axis=p_ax)
@@ -236,6 +243,8 @@ class Program:
                 "steps": c["steps"] + 1,
                 "buffer": buf,
             }
+            if "frozen" in c:
+                new["frozen"] = c["frozen"]
             return new, None
 
         out, _ = jax.lax.scan(body, carry, jnp.arange(n_steps))

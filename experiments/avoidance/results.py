@@ -19,7 +19,7 @@ from dcsjax import fuzzy
 from dcsjax import results as R
 from dcsjax.results import ResultsError, pad_last_axis
 from dcsjax.validation import ConfigError
-from experiments.avoidance.config import static_of
+from experiments.avoidance.config import static_of, with_defaults
 from experiments.avoidance.program import get_program
 
 
@@ -129,7 +129,7 @@ def read_config(out) -> dict:
     data = R.read_json_object(cfg_file, "a run's configuration")
     if "sweep" in data:
         raise ConfigError(f"{out} is a sweep; load_agent/explain read one run's directory")
-    return data["config"]
+    return with_defaults(data["config"])
 
 
 def load_agents(out):

@@ -43,6 +43,12 @@ VAR_ATTRS = {
     "final_collisions_per_100m": {"description": "final evaluation: collisions per 100 m"},
     "final_meets": {"description": "final evaluation: the criterion is met (pooled episodes)"},
     "learned_at_end": {"description": "final evaluation, test world, mean action: criterion met"},
+    "check_meets": {"description": "periodic check (mean action, test world): criterion met"},
+    "trials_to_first_check": {"description": "trials at the first check that met the criterion"},
+    "trials_to_lasting_check": {
+        "description": "trials at the first check from which every later check met it"
+    },
+    "stopped_early": {"description": "learning stopped at a check (criterion.early_stop)"},
 }
 FINAL_COORDS = ("condition", "episode", "bound")
 
@@ -90,6 +96,49 @@ def _final_arrays(run: dict, cfg: dict, arrays: dict, dims: dict, summary: dict)
         "steps_per_episode": cfg["run"]["eval_steps"],
         "conditions": rows,
         "seconds": run.get("final_seconds"),
+    }
+
+
+def _check_arrays(c, evals, at, keep, arrays: dict, dims: dict, summary: dict) -> None:
+    """The periodic checks (``evaluation.check_episodes``; dims ``seed, check``) and early
+    stopping: per seed the trial count at the first check that met the criterion, at the first
+    check from which every later one met it (a lasting policy), and whether it stopped early."""
+    cols = [i for i, e in enumerate(evals) if "check" in e]
+    n = at.shape[0]
+    kept = keep[:, cols]
+    arrays["check"] = np.arange(len(cols))
+    dims["check"] = ["check"]
+    arrays["check_trials"] = np.where(kept, at[:, cols], -1)
+    for k in ("speed", "collisions_per_100m", "meets"):
+        x = np.array([evals[i]["check"][k] for i in cols]).T.reshape(n, len(cols))
+        arrays[f"check_{k}"] = np.where(kept, x, pad_last_axis(x[:, :0], 1))
+    meets = arrays["check_meets"].astype(bool)
+    # a lasting pass: this kept check and every later kept one meet the criterion
+    lasting = np.flip(np.cumprod(np.flip(meets | ~kept, 1), 1), 1).astype(bool) & kept
+    idx = np.arange(n)
+    for name, m in (("first", meets), ("lasting", lasting)):
+        j = np.where(m.any(1), m.argmax(1), -1)
+        arrays[f"trials_to_{name}_check"] = np.where(j >= 0, arrays["check_trials"][idx, j], -1)
+    stopped = np.asarray(c["frozen"], bool) if "frozen" in c else np.zeros(n, bool)
+    arrays["stopped_early"] = stopped
+    for k in ("check_trials", "check_speed", "check_collisions_per_100m", "check_meets"):
+        dims[k] = ["seed", "check"]
+    for k in ("trials_to_first_check", "trials_to_lasting_check", "stopped_early"):
+        dims[k] = ["seed"]
+
+    def quartiles(x):
+        x = x[x >= 0]
+        return np.percentile(x, [25, 50, 75]).tolist() if x.size else None
+
+    k_stop = int(stopped.sum())
+    summary["checks"] = {
+        "number": len(cols),
+        "fraction_met_at_a_check": float((arrays["trials_to_first_check"] >= 0).mean()),
+        "trials_to_first_check_quartiles": quartiles(arrays["trials_to_first_check"]),
+        "fraction_lasting": float((arrays["trials_to_lasting_check"] >= 0).mean()),
+        "trials_to_lasting_check_quartiles": quartiles(arrays["trials_to_lasting_check"]),
+        "fraction_stopped_early": k_stop / n,
+        "fraction_stopped_early_wilson95": list(wilson_interval(k_stop, n)),
     }
 
 
@@ -184,6 +233,8 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
         "final_eval_collisions_per_100m_median": final("eval_collisions_per_100m"),
         "wall_seconds": run["wall_seconds"],
     }
+    if any("check" in e for e in evals):
+        _check_arrays(c, evals, at, keep, arrays, dims, summary)
     if "final" in run:
         _final_arrays(run, cfg, arrays, dims, summary)
     crit = cfg["criterion"]
@@ -193,7 +244,7 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
             f"{crit['speed']} m/s and <= {crit['collisions_per_100m']} collisions per 100 m"
         ),
     }
-    coords = ["seed", "trial", "eval"] + [c for c in FINAL_COORDS if c in arrays]
+    coords = ["seed", "trial", "eval"] + [c for c in ("check", *FINAL_COORDS) if c in arrays]
     meta = {"dims": dims, "coords": coords, "attrs": attrs}
     meta["var_attrs"] = VAR_ATTRS
     return arrays, meta, summary

@@ -53,6 +53,7 @@ from experiments.avoidance.compare import markdown_table
 from experiments.avoidance.config import (
     Static,
     static_of,
+    with_defaults,
 )
 from experiments.avoidance.grid import Axis, grid_configs, grid_specs, parse_grid, stack_params
 from experiments.avoidance.program import get_program
@@ -450,7 +451,7 @@ def sweep_or_load(out: Path | str, grid, config: dict | None = None, **settings)
         plan = make_plan(base, parse_grid(grid_specs(grid)))
         want = {"config": base, "axes": sweep_record(plan)["axes"]}
         have = {
-            "config": json.loads(ds.attrs["config"]),
+            "config": with_defaults(json.loads(ds.attrs["config"])),
             "axes": json.loads(ds.attrs["sweep"])["axes"],
         }
         diff = config_diff(want, have, "sweep")

@@ -1,0 +1,136 @@
+"""The early-stopping variant (criterion.early_stop, the paper's "end of training") and the
+periodic check it relies on (evaluation.check_episodes, every evaluation.check_every chunks)."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from dcsjax.validation import ConfigError
+from experiments import avoidance as A
+from experiments.avoidance import cli
+from experiments.avoidance import config as C
+from experiments.avoidance.outdir import claim
+from experiments.avoidance.summary import _check_arrays
+
+SMALL = ["controller.n_max=12", "evaluation.episodes=2", "evaluation.check_episodes=2"]
+
+
+def test_a_frozen_seed_stops_learning_and_spares_the_others():
+    """A seed whose ``frozen`` flag is set learns nothing (its network and optimiser state stay
+    as they were) while it keeps driving; the other seeds are bit-identical to a batch in which
+    nobody is frozen."""
+    cfg = A.resolve_config(sets=SMALL, seeds=3, trials=50, chunk_steps=60, eval_steps=40)
+    prog = A.get_program(A.static_of(cfg))
+    params = A.build_params(cfg)
+    keys = A.seed_keys(0, 3)
+    c0 = prog.chunk(prog.init(keys, params), keys, params, "sim_train", 200, True, True)
+    assert not np.asarray(c0["frozen"]).any()
+    one = {**c0, "frozen": c0["frozen"].at[0].set(True)}
+    a = prog.chunk(one, keys, params, "sim_train", 400, True, True)
+    b = prog.chunk(c0, keys, params, "sim_train", 400, True, True)
+    learned = (lambda s: s.net, lambda s: s.opt_state)
+    for part in learned:
+        for x0, xa, xb in zip(*(jax.tree.leaves(part(c["agent"])) for c in (c0, a, b))):
+            np.testing.assert_array_equal(np.asarray(xa)[0], np.asarray(x0)[0])  # frozen
+            np.testing.assert_array_equal(np.asarray(xa)[1:], np.asarray(xb)[1:])  # spared
+    moved = [
+        not np.array_equal(np.asarray(x0)[0], np.asarray(xb)[0])
+        for x0, xb in zip(jax.tree.leaves(c0["agent"].net), jax.tree.leaves(b["agent"].net))
+    ]
+    assert any(moved)  # unfrozen, the same seed did learn
+    assert int(a["trial"][0]) > int(c0["trial"][0])  # frozen, it drove on
+    assert bool(a["frozen"][0]) and not np.asarray(a["frozen"])[1:].any()
+
+
+def test_early_stop_freezes_each_seed_at_its_first_passing_check():
+    """With thresholds every controller meets, every seed stops at the first check: its units
+    never change after that check's trial count, and the dataset says when it stopped."""
+    ds = A.train(
+        seeds=2,
+        trials=40,
+        chunk_steps=400,
+        eval_steps=40,
+        log=False,
+        **{
+            "controller__n_max": 12,
+            "evaluation__episodes": 2,
+            "evaluation__check_episodes": 2,
+            "evaluation__check_every": 2,
+            "criterion__early_stop": 1.0,
+            "criterion__speed": 0.0,
+            "criterion__collisions_per_100m": 1e6,
+        },
+    )
+    assert ds.stopped_early.values.all()
+    first = ds.trials_to_first_check.values
+    np.testing.assert_array_equal(first, ds.check_trials.values[:, 0])
+    np.testing.assert_array_equal(ds.check_trials.values[:, 0], ds.eval_trials.values[:, 1])
+    for s in range(2):
+        units = ds.units.values[s]
+        assert np.all(units[first[s] :] == units[first[s]])  # no growth once stopped
+    checks = json.loads(ds.attrs["summary"])["checks"]
+    assert checks["fraction_stopped_early"] == 1.0 and checks["fraction_lasting"] == 1.0
+
+
+def test_first_and_lasting_checks_against_a_hand_computation():
+    """Three seeds, four checks (one per evaluation; seed 2 finishes its trials at the third
+    evaluation, so its fourth does not count)."""
+    meets = [[0, 1, 0, 1], [1, 1, 1, 1], [0, 0, 1, 0]]
+    trials = [[10, 20, 30, 40], [10, 20, 30, 40], [10, 20, 50, 60]]
+    evals = [
+        {
+            "trials": [t[i] for t in trials],
+            "check": {
+                "meets": [bool(m[i]) for m in meets],
+                "speed": [0.2] * 3,
+                "collisions_per_100m": [1.0] * 3,
+            },
+        }
+        for i in range(4)
+    ]
+    at = np.array(trials)
+    keep = np.array([[1, 1, 1, 1], [1, 1, 1, 1], [1, 1, 1, 0]], bool)
+    arrays, dims, summary = {}, {}, {}
+    carry = {"frozen": np.array([False, True, False])}
+    _check_arrays(carry, evals, at, keep, arrays, dims, summary)
+    np.testing.assert_array_equal(arrays["trials_to_first_check"], [20, 10, 50])
+    # seed 0 passes at its last check only; seed 2's last counted check passes
+    np.testing.assert_array_equal(arrays["trials_to_lasting_check"], [40, 10, 50])
+    np.testing.assert_array_equal(arrays["check_trials"][2], [10, 20, 50, -1])
+    assert not arrays["check_meets"][2, 3]
+    assert summary["checks"]["fraction_stopped_early"] == pytest.approx(1 / 3)
+    assert summary["checks"]["trials_to_first_check_quartiles"] == [15.0, 20.0, 35.0]
+
+
+def test_early_stop_without_checks_is_one_clear_error(tmp_path, capsys):
+    with pytest.raises(ConfigError, match=r"criterion.early_stop = 1.*evaluation.check_episodes"):
+        A.resolve_config(sets=["criterion.early_stop=1"])
+    out = tmp_path / "run"
+    code = cli.main(["--set", "criterion.early_stop=1", "--out", str(out), "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 2 and "evaluation.check_episodes" in err and not out.exists()
+    with pytest.raises(ConfigError, match="criterion.early_stop"):
+        A.resolve_config(sets=["criterion.early_stop=2", "evaluation.check_episodes=4"])
+
+
+def test_a_configuration_saved_before_a_key_existed_still_resumes(tmp_path):
+    """Keys added to the schema default to the behaviour before them, so an older run's
+    config.json (without them) compares equal to today's resolved configuration."""
+    cfg = A.resolve_config(seeds=2)
+    old = json.loads(json.dumps(cfg))
+    del old["criterion"]["early_stop"]
+    del old["evaluation"]["check_episodes"], old["evaluation"]["check_every"]
+    assert C.with_defaults(old) == cfg
+    out = tmp_path / "old"
+    out.mkdir()
+    (out / "config.json").write_text(json.dumps({"config": old}))
+    (out / "checkpoint.json").write_text("{}")
+    with claim(out, resume=True, overwrite=False, expect={"config": cfg}) as held:
+        assert held == out
+    changed = json.loads(json.dumps(cfg))
+    changed["criterion"]["speed"] = 0.3
+    with pytest.raises(ConfigError, match="criterion.speed"):
+        with claim(out, resume=True, overwrite=False, expect={"config": changed}):
+            pass
