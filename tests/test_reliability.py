@@ -49,7 +49,9 @@ SMALL = [
     "controller.n_max=12",
     "--no-plots",
 ]
-# Subprocess runs: long enough (about 30 chunks) to be killed in the middle.
+# Subprocess runs: long enough (about 30 chunks) to be killed in the middle. No final
+# evaluation (its compilation in every subprocess is the slowest part; resuming a run with one
+# is tested in-process with SMALL).
 KILL = [
     "--seeds",
     "3",
@@ -59,6 +61,8 @@ KILL = [
     "200",
     "--eval-steps",
     "50",
+    "--set",
+    "evaluation.episodes=0",
     "--no-plots",
 ]
 
@@ -695,5 +699,6 @@ def test_sigkill_then_resume_is_bit_identical(cli_env, tmp_path):
     a = json.loads((ref / "summary.json").read_text())
     b = json.loads((out / "summary.json").read_text())
     for s in (a, b):  # wall times differ
-        s.pop("wall_seconds"), s["final_evaluation"].pop("seconds")
+        s.pop("wall_seconds")
+        assert "final_evaluation" not in s
     assert a == b
