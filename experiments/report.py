@@ -1,0 +1,45 @@
+"""The settling report of finished runs and sweeps: one row per condition (a run, or each grid
+point of a sweep) from the final evaluation, and realistic vs idealized sonar as effect sizes
+(:mod:`experiments.avoidance.report`).
+
+    python -m experiments.report runs/p256r runs/p256i runs/sw96 --json runs/report.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from dcsjax.results import ResultsError
+from dcsjax.validation import ConfigError
+from experiments.avoidance.report import report
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.report",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument("runs", nargs="+", type=Path, help="results directories (runs or sweeps)")
+    ap.add_argument("--json", type=Path, help="also write the numbers as JSON here")
+    args = ap.parse_args(argv)
+    try:
+        text, record = report(args.runs)
+    except (ConfigError, ResultsError, KeyError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) else e
+        print(
+            f"error: {msg} (a run without a final evaluation? evaluation.episodes = 0)",
+            file=sys.stderr,
+        )
+        return 2
+    print(text)
+    if args.json:
+        args.json.write_text(json.dumps(record, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""The settling report (experiments.avoidance.report) against hand computations on small
+made-up datasets."""
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from dcsjax.stats import seeds_needed, wilson_interval
+from experiments.avoidance import report as RP
+from experiments.avoidance.evaluation import CONDITIONS
+
+
+def _dataset(learned, c100, trapped_run=(0, 0, 0, 0), trials=10):
+    n = len(learned)
+    names = list(CONDITIONS)
+    speed = np.full((n, len(names)), 0.2, np.float32)
+    coll = np.zeros((n, len(names)), np.float32)
+    coll[:, names.index("test_mean")] = c100
+    coll[:, names.index("wanderer_test")] = 30.0
+    meets = np.zeros((n, len(names)), bool)
+    meets[:, names.index("test_sample")] = [True] + [False] * (n - 1)
+    # training records: every trial 100 steps, 2 m, speed 0.1 m/s; seed s collides in its
+    # last trial only when s is odd
+    collided = np.zeros((n, trials), np.float32)
+    collided[1::2, -1] = 1.0
+    return xr.Dataset(
+        {
+            "learned_at_end": (("seed",), np.asarray(learned, bool)),
+            "final_speed": (("seed", "condition"), speed),
+            "final_collisions_per_100m": (("seed", "condition"), coll),
+            "final_meets": (("seed", "condition"), meets),
+            "diverged": (("seed",), np.array([False] * (n - 1) + [True])),
+            "max_trapped_run": (("seed",), np.asarray(trapped_run)),
+            "final_units": (("seed",), np.arange(n) + 10),
+            "distance": (("seed", "trial"), np.full((n, trials), 2.0, np.float32)),
+            "collided": (("seed", "trial"), collided),
+            "steps": (("seed", "trial"), np.full((n, trials), 100.0, np.float32)),
+            "speed": (("seed", "trial"), np.full((n, trials), 0.1, np.float32)),
+            "trials_to_lasting_check": (("seed",), np.array([-1, 300, 500, 700])),
+        },
+        coords={"seed": np.arange(n), "trial": np.arange(trials), "condition": names},
+    )
+
+
+def test_a_conditions_row_against_a_hand_computation():
+    ds = _dataset([True, True, False, False], [1.0, 2.0, 3.0, 9.0], trapped_run=(0, 25, 3, 20))
+    r = RP.row({"run": "x", "sonar": "realistic", "progress": 0.0}, ds)
+    assert r["learned_at_end"]["fraction"] == 0.5
+    assert r["learned_at_end"]["wilson95"] == list(wilson_interval(2, 4))
+    assert r["learned_sampled"]["k"] == 1
+    assert r["collisions_per_100m"] == [1.75, 2.5, 4.5]  # numpy's linear quartiles
+    assert r["wanderer"]["collisions_per_100m"][1] == 30.0
+    assert r["diverged"]["k"] == 1 and r["trapped"]["k"] == 2  # runs of >= 20
+    assert r["units"][1] == 11.5
+    # last 10 % of 10 trials = the last trial: 2 m, speed 0.1, odd seeds collided once
+    assert r["train_last10"]["speed"] == pytest.approx([0.1, 0.1, 0.1])
+    assert r["train_last10"]["collisions_per_100m"] == [0.0, 25.0, 50.0]
+    assert r["lasting"]["k"] == 3 and r["trials_to_lasting_check"] == [400.0, 500.0, 600.0]
+
+
+def test_realistic_vs_ideal_effect_and_pairing():
+    a = ({"run": "r", "sonar": "realistic", "progress": 5.0}, _dataset([1, 1, 1, 0], [1, 2, 3, 4]))
+    b = ({"run": "i", "sonar": "ideal", "progress": 5.0}, _dataset([1, 0, 0, 0], [5, 6, 7, 8]))
+    c = ({"run": "i", "sonar": "ideal", "progress": 2.0}, _dataset([1, 0, 0, 0], [5, 6, 7, 8]))
+    (pair,) = RP.pairs([a, b, c])  # progress 2 has no realistic partner
+    assert pair[0][0]["run"] == "r" and pair[1][0]["run"] == "i"
+    e = RP.effect(a, b)
+    d, lo, hi = e["learned_difference"]
+    assert d == pytest.approx(0.5) and lo <= d <= hi
+    assert e["p_fewer_collisions"][0] == 1.0  # every realistic seed collides less
+    assert e["seeds_needed_for_learned"] == seeds_needed(test="proportions", p1=0.75, p2=0.25)
+    text = RP.markdown([RP.row(*a), RP.row(*b)], [e])
+    assert "r: realistic, progress 5" in text and "+50 points" in text
+
+
+def test_the_command_line_refuses_what_is_not_a_results_directory(tmp_path, capsys):
+    from experiments.report import main
+
+    assert main([str(tmp_path)]) == 2
+    assert "not a results directory" in capsys.readouterr().err
