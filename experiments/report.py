@@ -28,10 +28,13 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         text, record = report(args.runs)
-    except (ConfigError, ResultsError, KeyError) as e:
-        msg = e.args[0] if isinstance(e, KeyError) else e
+    except (ConfigError, ResultsError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyError as e:
         print(
-            f"error: {msg} (a run without a final evaluation? evaluation.episodes = 0)",
+            f"error: a run has no {e.args[0]!r}: the report needs the final evaluation "
+            "(evaluation.episodes > 0)",
             file=sys.stderr,
         )
         return 2

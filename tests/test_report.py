@@ -77,4 +77,4 @@ def test_the_command_line_refuses_what_is_not_a_results_directory(tmp_path, caps
     from experiments.report import main
 
     assert main([str(tmp_path)]) == 2
-    assert "not a results directory" in capsys.readouterr().err
+    assert "holds no results" in capsys.readouterr().err
