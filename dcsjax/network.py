@@ -28,10 +28,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dcsjax.validation import ConfigError, check_float32, check_int, check_real, check_shape
+from dcsjax import neighbours as nb
+from dcsjax.neighbours import EMPTY, NeighbourLists
+from dcsjax.validation import (
+    ConfigError,
+    check_choice,
+    check_float32,
+    check_int,
+    check_real,
+    check_shape,
+)
 
 Array = jax.Array
 KOHONEN_MODES = ("modulated", "plain")
+LATERAL_FORMS = ("dense", "lists")
 
 
 # --------------------------------------------------------------------------------------------
@@ -49,15 +59,25 @@ class DCSConfig:
       outputs: per-unit output leaves, ``{name: shape}``; an ``int`` shape means a vector of
         that length and ``()`` a scalar, e.g. ``{"mu": 2, "sigma": 2, "value": ()}``; ``{}``
         for a pure vector quantizer.
+      lateral: how the lateral matrix ``C`` is stored: ``"dense"`` (default, ``f32[N, N]``)
+        or ``"lists"`` (bounded-degree neighbour lists, :mod:`dcsjax.neighbours`: ``K`` slots
+        per unit, and every update touches only the bmu's neighbourhood). Without an overflow
+        both give bit-identical results (tested).
+      max_degree: ``K``, the slots per unit of ``lateral="lists"`` (>= 2: a unit inserted
+        between two others starts with both); ignored for ``"dense"``.
     """
 
     n_max: int
     dim: int
     outputs: Any = (("y", (1,)),)
+    lateral: str = "dense"
+    max_degree: int = 16
 
     def __post_init__(self):
         check_int("DCSConfig.n_max", self.n_max, lo=1, hi=1_000_000)
         check_int("DCSConfig.dim", self.dim, lo=1, hi=1_000_000)
+        check_choice("DCSConfig.lateral", self.lateral, LATERAL_FORMS)
+        check_int("DCSConfig.max_degree", self.max_degree, lo=2, hi=1_000_000)
         items = self.outputs.items() if isinstance(self.outputs, Mapping) else self.outputs
         norm = []
         try:
@@ -221,14 +241,16 @@ def validate_learner_params(obj, where: str):
 class DCSState:
     """A DCS network of fixed capacity ``N`` (see module docstring).
 
-    Fields: ``centers f32[N, D]``, ``active bool[N]``, ``lateral f32[N, N]`` (``C[i, j] > 0``:
-    a connection emerging from unit *i* to unit *j*), ``resource f32[N]`` and ``outputs``, a
-    dict of arrays with leading axis ``N``.
+    Fields: ``centers f32[N, D]``, ``active bool[N]``, ``lateral`` (``C[i, j] > 0``: a
+    connection emerging from unit *i* to unit *j*; ``f32[N, N]``, or a
+    :class:`~dcsjax.neighbours.NeighbourLists` when ``DCSConfig.lateral = "lists"``: every
+    function here reads the form off the state), ``resource f32[N]`` and ``outputs``, a dict
+    of arrays with leading axis ``N``.
     """
 
     centers: Array
     active: Array
-    lateral: Array
+    lateral: Array | NeighbourLists
     resource: Array
     outputs: dict
 
@@ -238,13 +260,28 @@ class DCSState:
         return jnp.sum(self.active, axis=-1)
 
 
+def has_lists(state: DCSState) -> bool:
+    """Whether ``state`` stores its lateral structure as neighbour lists (static: the pytree's
+    structure, not a traced value)."""
+    return isinstance(state.lateral, NeighbourLists)
+
+
+def lateral_matrix(state: DCSState) -> Array:
+    """The dense lateral matrix ``C`` (``f32[N, N]``) of either form (traceable; one network)."""
+    return nb.to_dense(state.lateral) if has_lists(state) else state.lateral
+
+
 def init(config: DCSConfig) -> DCSState:
     """An empty network (no active unit) of the given static shape."""
     n, dim = config.n_max, config.dim
+    if config.lateral == "lists":
+        lateral = nb.empty(n, config.max_degree)
+    else:
+        lateral = jnp.zeros((n, n), jnp.float32)
     return DCSState(
         centers=jnp.zeros((n, dim), jnp.float32),
         active=jnp.zeros((n,), bool),
-        lateral=jnp.zeros((n, n), jnp.float32),
+        lateral=lateral,
         resource=jnp.zeros((n,), jnp.float32),
         outputs={k: jnp.zeros((n, *s), jnp.float32) for k, s in config.outputs},
     )
@@ -263,7 +300,9 @@ def from_prototypes(
       centers: ``[K, D]`` unit centers, ``K <= n_max``.
       outputs: ``{name: [K, *shape]}`` output weights, one entry per configured leaf.
       lateral: optional ``[K, K]`` connection strengths (``C[i, j]``: emerging from *i*);
-        default: no connections (each unit is alone in its neighbourhood).
+        default: no connections (each unit is alone in its neighbourhood). With
+        ``config.lateral = "lists"`` a row with more than ``max_degree`` connections keeps
+        the strongest (the overflow rule, :mod:`dcsjax.neighbours`).
       resource: optional ``[K]`` initial resources (default 0).
     """
     if not isinstance(config, DCSConfig):
@@ -293,7 +332,12 @@ def from_prototypes(
         if np.any(lm < 0):
             raise ConfigError("from_prototypes lateral: connection strengths must be >= 0")
         lm = lm * (1.0 - np.eye(k))  # no self-connections
-        lat = lat.at[:k, :k].set(lm)
+        if has_lists(state):
+            full = np.zeros((config.n_max, config.n_max), np.float32)
+            full[:k, :k] = lm
+            lat, _ = nb.from_dense_numpy(full, config.max_degree)
+        else:
+            lat = lat.at[:k, :k].set(lm)
     res = state.resource
     if resource is not None:
         r = check_shape("from_prototypes resource", resource, (k,))
@@ -326,6 +370,9 @@ class Forward(NamedTuple):
     nh: Array  # bool[N]: the bmu's neighbourhood Nh(bmu) (eq. 2)
     act: Array  # f32[N]: normalized activations over Nh(bmu) (eq. 8), 0 elsewhere
     rbf_bmu: Array  # f32: unnormalized rbf_bmu(x) = exp(-||x - e_bmu||^2 / d^2)
+    # int32[K]: the bmu's neighbours (Nh(bmu) without the bmu, EMPTY in free slots) when the
+    # lateral structure is neighbour lists; None for the dense matrix
+    nbrs: Array | None = None
 
 
 def sq_distances(state: DCSState, x: Array) -> Array:
@@ -372,6 +419,9 @@ def _first_argmin(v: Array, idx: Array) -> Array:
 def neighbourhood(state: DCSState, unit: Array) -> Array:
     """``Nh(j) = {j} ∪ {i : C_ji ≠ 0}`` over active units (eq. 2)."""
     n = state.active.shape[-1]
+    if has_lists(state):
+        row = nb.units_mask(nb.row_units(state.lateral, unit, state.active), n)
+        return state.active & (row | (jnp.arange(n) == unit))
     return state.active & ((state.lateral[unit] > 0) | (jnp.arange(n) == unit))
 
 
@@ -382,17 +432,28 @@ def forward(state: DCSState, x: Array, params: DCSParams) -> Forward:
     ``exp(-(||x−e_i||² − ||x−e_bmu||²)/d²)``, then normalized over ``Nh(bmu)``: identical to
     eq. (8) in exact arithmetic, and finite and normalized even for a stimulus far from every
     center **[decision]**. An empty network gives all-zero activations.
+
+    With neighbour lists the bmu's row is read from its ``K`` slots; the activations are then
+    computed on the same ``[N]`` arrays as with the dense matrix (the reinforcement learner's
+    traces need them over all units anyway), so the sums run in the same order and the
+    results are bit-identical.
     """
     x = jnp.asarray(x, jnp.float32)
     sq = sq_distances(state, x)
     bmu, second, has_second, any_active = best_two(state, sq)
-    nh = neighbourhood(state, bmu)
+    nbrs = None
+    if has_lists(state):
+        nbrs = nb.row_units(state.lateral, bmu, state.active)
+        n = state.active.shape[-1]
+        nh = state.active & (nb.units_mask(nbrs, n) | (jnp.arange(n) == bmu))
+    else:
+        nh = neighbourhood(state, bmu)
     d2 = params.d * params.d
     logits = jnp.where(nh, -(sq - sq[bmu]) / d2, -jnp.inf)
     h = jnp.exp(logits)
     act = h / jnp.maximum(jnp.sum(h), 1e-30)
     rbf_bmu = jnp.where(any_active, jnp.exp(-sq[bmu] / d2), 0.0)
-    return Forward(bmu, second, has_second, any_active, sq, nh, act, rbf_bmu)
+    return Forward(bmu, second, has_second, any_active, sq, nh, act, rbf_bmu, nbrs)
 
 
 def readout(state: DCSState, act: Array) -> dict:
@@ -417,11 +478,15 @@ def hebbian(state: DCSState, fwd: Forward, params: DCSParams, do: Array | bool =
     are multiplied by ``alpha`` and those falling below ``theta`` are deleted. Only the bmu's
     row decays, so no unit can be cut off by the updates of others **[decision on the exact
     form]**. A no-op when fewer than two units are active or ``do`` is false. Touches one row
-    and one entry: O(N), not O(N²).
+    and one entry: O(N), not O(N²); with neighbour lists two rows of ``K`` slots, and a row
+    that is full when ``sec`` (or ``bmu``) joins it drops its weakest connection (the
+    overflow rule of :mod:`dcsjax.neighbours`).
     """
     bmu, sec = fwd.bmu, fwd.second
     lat = state.lateral
     ok = jnp.logical_and(fwd.has_second, do)
+    if has_lists(state):
+        return state.replace(lateral=nb.hebbian_rows(lat, bmu, sec, params.alpha, params.theta, ok))
     old_row = lat[bmu]
     row = old_row * params.alpha
     row = jnp.where(row < params.theta, 0.0, row)
@@ -472,12 +537,28 @@ def kohonen(
     if mode not in KOHONEN_MODES:
         raise ConfigError(f"kohonen mode = {mode!r} is not allowed: choose one of {KOHONEN_MODES}")
     m = modulation(state, fwd) if mode == "modulated" else 1.0
+    x = jnp.asarray(x, jnp.float32)
+    if fwd.nbrs is not None:  # neighbour lists: only the bmu's and its neighbours' rows
+        return state.replace(centers=_kohonen_rows(state.centers, x, fwd, params, m, do))
     n = state.active.shape[-1]
     is_bmu = jnp.arange(n) == fwd.bmu
     rate = jnp.where(is_bmu, params.eps_b, jnp.where(fwd.nh, params.eps_n, 0.0)) * m
     rate = jnp.where(jnp.logical_and(fwd.any_active, do), rate, 0.0)
-    x = jnp.asarray(x, jnp.float32)
     return state.replace(centers=state.centers + rate[:, None] * (x - state.centers))
+
+
+def _kohonen_rows(centers: Array, x: Array, fwd: Forward, params: DCSParams, m, do) -> Array:
+    """Eq. (15) on the ``1 + K`` rows of the bmu and its neighbours (``fwd.nbrs``): the same
+    float32 expression per row as the dense rule, whose other rows stay unchanged
+    (``e + 0·(x − e) = e``)."""
+    n = centers.shape[0]
+    units = jnp.concatenate([fwd.bmu.astype(jnp.int32)[None], fwd.nbrs])
+    rate = jnp.where(jnp.arange(units.shape[0]) == 0, params.eps_b, params.eps_n) * m
+    rate = jnp.where(jnp.logical_and(fwd.any_active, do), rate, 0.0)
+    write = (units >= 0) & fwd.any_active
+    e = centers[jnp.maximum(units, 0)]
+    new = e + rate[:, None] * (x - e)
+    return centers.at[jnp.where(write, units, n)].set(new, mode="drop")
 
 
 # --------------------------------------------------------------------------------------------
@@ -518,16 +599,56 @@ def insert_unit(
 ) -> tuple[DCSState, Insertion]:
     """Write a unit into the first free slot when ``do`` and there is room; else a no-op.
 
-    ``links`` (bool[N]) are connected to the new unit in both directions (strength 1).
+    ``links`` (bool[N]) are connected to the new unit in both directions (strength 1). With
+    neighbour lists the new unit keeps at most ``K`` links, those to the lowest-indexed units
+    **[decision]** (its row has ``K`` slots); see :func:`insert_linked`.
     """
     slot, room = free_slot(state)
     ok = jnp.logical_and(do, room)
     n = state.active.shape[-1]
     links = jnp.asarray(links, bool) & state.active & (jnp.arange(n) != slot)
+    if has_lists(state):
+        k = state.lateral.max_degree
+        units = jnp.nonzero(links, size=k, fill_value=EMPTY)[0].astype(jnp.int32)
+        return insert_linked(state, center, outputs, units, resource, do)
     lat = state.lateral
     row = jnp.where(ok, links.astype(jnp.float32), lat[slot])
     lat = lat.at[slot].set(row)
     lat = lat.at[:, slot].set(jnp.where(ok, links.astype(jnp.float32), lat[:, slot]))
+    return _write_unit(state, slot, ok, center, outputs, resource, lat)
+
+
+def insert_linked(
+    state: DCSState,
+    center: Array,
+    outputs: dict,
+    units: Array,
+    resource: Array | float = 0.0,
+    do: Array | bool = True,
+) -> tuple[DCSState, Insertion]:
+    """:func:`insert_unit` with the links given as unit indices ``units`` (int[L], ``L <= K``
+    with neighbour lists; :data:`~dcsjax.neighbours.EMPTY` entries and inactive units
+    skipped). With neighbour lists it touches the new unit's row and the ``L`` linked rows
+    only; a linked row that is full drops its weakest connection (the overflow rule)."""
+    units = jnp.asarray(units, jnp.int32)
+    if not has_lists(state):
+        n = state.active.shape[-1]
+        mask = jnp.any(jnp.arange(n)[:, None] == units[None, :], axis=-1)
+        return insert_unit(state, center, outputs, mask, resource, do)
+    slot, room = free_slot(state)
+    ok = jnp.logical_and(do, room)
+    live = (units >= 0) & state.active[jnp.maximum(units, 0)] & (units != slot)
+    units = jnp.where(live, units, EMPTY)
+    # [decision] no list refers to an inactive unit (every operation keeps it so), so the
+    # dense rule's overwrite of column `slot` has nothing to clear here
+    lat = nb.set_row(state.lateral, slot, units, ok)
+    for i in range(units.shape[0]):
+        lat = nb.connect(lat, units[i], slot, ok & live[i])
+    return _write_unit(state, slot, ok, center, outputs, resource, lat)
+
+
+def _write_unit(state, slot, ok, center, outputs, resource, lat) -> tuple[DCSState, Insertion]:
+    """The new unit's center, resource and outputs written into ``slot`` where ``ok``."""
     new = state.replace(
         centers=state.centers.at[slot].set(
             jnp.where(ok, jnp.asarray(center, jnp.float32), state.centers[slot])
@@ -570,6 +691,9 @@ def insert_prototype(
         state.outputs,
         y,
     )
+    if has_lists(state):
+        units = jnp.where(fwd.any_active, fwd.bmu, EMPTY).astype(jnp.int32)[None]
+        return insert_linked(state, x, theta_r, units, resource, do)
     n = state.active.shape[-1]
     links = (jnp.arange(n) == fwd.bmu) & fwd.any_active
     return insert_unit(state, x, theta_r, links, resource, do)
@@ -602,13 +726,21 @@ def insert_error_driven(
     ``e_l + γ(e_n − e_l)`` with outputs interpolated the same way; resources split
     ``Δτ_l = ½(1−γ)τ_l``, ``Δτ_n = ½γτ_n``, ``τ_r = Δτ_l + Δτ_n``; connect ``r–l``, ``r–n``
     and cut ``l–n``. A no-op when ``l`` has no neighbour or the network is full. Neighbours
-    count in either direction of ``C`` **[decision]**.
+    count in either direction of ``C`` **[decision]**. With neighbour lists the column of
+    ``l`` is a search of every row's ``K`` slots (O(N·K)); ``l–n`` is cut before ``r`` is
+    linked, so a full row of ``l`` or ``n`` that held the other makes room without an
+    overflow (without one the result is the dense rule's).
     """
     n_units = state.active.shape[-1]
     idx = jnp.arange(n_units)
     tau = state.resource
     l_ = jnp.argmax(jnp.where(state.active, tau, -jnp.inf))
-    nbrs = state.active & ((state.lateral[l_] > 0) | (state.lateral[:, l_] > 0)) & (idx != l_)
+    if has_lists(state):
+        lists = state.lateral
+        row = nb.units_mask(nb.row_units(lists, l_, state.active), n_units)
+        nbrs = state.active & (row | nb.column_mask(lists, l_)) & (idx != l_)
+    else:
+        nbrs = state.active & ((state.lateral[l_] > 0) | (state.lateral[:, l_] > 0)) & (idx != l_)
     n_ = jnp.argmax(jnp.where(nbrs, tau, -jnp.inf))
     tl, tn = tau[l_], tau[n_]
     cond = jnp.logical_and(do, (tl > params.err_threshold) & jnp.any(nbrs))
@@ -616,12 +748,20 @@ def insert_error_driven(
     center = state.centers[l_] + gamma * (state.centers[n_] - state.centers[l_])
     outs = jax.tree.map(lambda o: o[l_] + gamma * (o[n_] - o[l_]), state.outputs)
     d_l, d_n = 0.5 * (1.0 - gamma) * tl, 0.5 * gamma * tn
-    links = (idx == l_) | (idx == n_)
-    new, ins = insert_unit(state, center, outs, links, d_l + d_n, cond)
-    ok = ins.inserted
-    lat = new.lateral
-    lat = lat.at[l_, n_].set(jnp.where(ok, 0.0, lat[l_, n_]))
-    lat = lat.at[n_, l_].set(jnp.where(ok, 0.0, lat[n_, l_]))
+    if has_lists(state):
+        ok = jnp.logical_and(cond, free_slot(state)[1])  # insert_linked's `inserted`
+        lists = nb.disconnect(state.lateral, l_, n_, ok)
+        lists = nb.disconnect(lists, n_, l_, ok)
+        units = jnp.stack([l_, n_]).astype(jnp.int32)
+        new, ins = insert_linked(state.replace(lateral=lists), center, outs, units, d_l + d_n, cond)
+        lat = new.lateral
+    else:
+        links = (idx == l_) | (idx == n_)
+        new, ins = insert_unit(state, center, outs, links, d_l + d_n, cond)
+        ok = ins.inserted
+        lat = new.lateral
+        lat = lat.at[l_, n_].set(jnp.where(ok, 0.0, lat[l_, n_]))
+        lat = lat.at[n_, l_].set(jnp.where(ok, 0.0, lat[n_, l_]))
     res = new.resource
     res = res.at[l_].add(jnp.where(ok, -d_l, 0.0)).at[n_].add(jnp.where(ok, -d_n, 0.0))
     return new.replace(lateral=lat, resource=res), ins
@@ -647,7 +787,7 @@ def undirected_edges(state: DCSState, mode: str = "mutual") -> np.ndarray:
     forget it, so "mutual" is the structure the network actually uses **[decision]**.
     """
     active = np.asarray(state.active)
-    lat = np.asarray(state.lateral) > 0
+    lat = np.asarray(state.lateral) > 0  # neighbour lists convert to the dense matrix
     sym = (lat & lat.T) if mode == "mutual" else (lat | lat.T)
     sym &= active[:, None] & active[None, :]
     i, j = np.nonzero(np.triu(sym, 1))

@@ -181,6 +181,9 @@ class ReinforceDCS:
       optimizer: ``optax`` transformation for the output updates (default ``optax.sgd(1.0)``;
         the applied update is scaled by β, β_μ, β_σ per leaf).
       kohonen: ``"modulated"`` (default, eq. 15 as the paper) or ``"plain"``.
+      lateral: ``"dense"`` (default) or ``"lists"``, and ``max_degree``: the network's lateral
+        storage (:class:`~dcsjax.network.DCSConfig`); without an overflow the two give the
+        same trajectories, bit for bit.
     """
 
     n_max: int = 100
@@ -188,12 +191,16 @@ class ReinforceDCS:
     action_dim: int = 2
     optimizer: Any = None
     kohonen: str = "modulated"
+    lateral: str = "dense"
+    max_degree: int = 16
 
     def __post_init__(self):
         check_int("ReinforceDCS.n_max", self.n_max, lo=1, hi=100_000)
         check_int("ReinforceDCS.obs_dim", self.obs_dim, lo=1, hi=100_000)
         check_int("ReinforceDCS.action_dim", self.action_dim, lo=1, hi=1000)
         check_choice("ReinforceDCS.kohonen", self.kohonen, net.KOHONEN_MODES)
+        check_choice("ReinforceDCS.lateral", self.lateral, net.LATERAL_FORMS)
+        check_int("ReinforceDCS.max_degree", self.max_degree, lo=2, hi=100_000)
         if self.optimizer is None:
             object.__setattr__(self, "optimizer", optax.sgd(1.0))
 
@@ -201,7 +208,11 @@ class ReinforceDCS:
     def config(self) -> net.DCSConfig:
         a = self.action_dim
         return net.DCSConfig(
-            n_max=self.n_max, dim=self.obs_dim, outputs={"mu": a, "sigma": a, "value": ()}
+            n_max=self.n_max,
+            dim=self.obs_dim,
+            outputs={"mu": a, "sigma": a, "value": ()},
+            lateral=self.lateral,
+            max_degree=self.max_degree,
         )
 
     # ---- construction --------------------------------------------------------------------
