@@ -39,10 +39,24 @@ def sim_config(max_segments: int) -> sim.SimConfig:
     return sim.SimConfig(max_segments=max_segments)
 
 
-def controller(n_max: int, kohonen: str, config: sim.SimConfig | None = None) -> ReinforceDCS:
-    """The controller: one input per sonar of the simulator, (v, ω) out."""
+def controller(
+    n_max: int,
+    kohonen: str,
+    config: sim.SimConfig | None = None,
+    lateral: str = "dense",
+    max_degree: int = 16,
+) -> ReinforceDCS:
+    """The controller: one input per sonar of the simulator, (v, ω) out; ``lateral`` and
+    ``max_degree``: its lateral storage (``controller.lateral``, ``controller.max_degree``)."""
     n_sonars = (config or sim.SimConfig()).n_sonars
-    return ReinforceDCS(n_max=n_max, obs_dim=n_sonars, action_dim=2, kohonen=kohonen)
+    return ReinforceDCS(
+        n_max=n_max,
+        obs_dim=n_sonars,
+        action_dim=2,
+        kohonen=kohonen,
+        lateral=lateral,
+        max_degree=max_degree,
+    )
 
 
 def build_params(cfg: dict, check_only: bool = False):

@@ -130,6 +130,24 @@ _KEYS: list[Key] = [
     Key("controller", "n_max", 100, True, "int", (1, 100_000), help="capacity (rules)"),
     Key(
         "controller",
+        "lateral",
+        "dense",
+        True,
+        "choice",
+        choices=("dense", "lists"),
+        help="lateral storage: N x N matrix, or K neighbour slots per unit (dcsjax.neighbours)",
+    ),
+    Key(
+        "controller",
+        "max_degree",
+        16,
+        True,
+        "int",
+        (2, 100_000),
+        help="K, neighbour slots per unit with controller.lateral = lists",
+    ),
+    Key(
+        "controller",
         "kohonen",
         "modulated",
         True,
@@ -426,6 +444,8 @@ class Static:
     kohonen: str
     max_segments: int
     check_episodes: int = 0  # > 0: the carry holds a per-run "frozen" flag (early stopping)
+    lateral: str = "dense"  # the controller's lateral storage (controller.lateral)
+    max_degree: int = 16  # K of controller.lateral = "lists"
     # [decision] False: one set of hyper-parameters shared by every seed (broadcast, in_axes
     # None). True: every leaf of the traced parameters has a leading run axis (a sweep: grid
     # points x seeds flattened into one batch), vmapped with in_axes 0.
@@ -444,6 +464,8 @@ def static_of(cfg: dict) -> Static:
         eval_steps=r["eval_steps"],
         n_max=c["n_max"],
         kohonen=c["kohonen"],
+        lateral=c["lateral"],
+        max_degree=c["max_degree"],
         max_segments=r["max_segments"],
         check_episodes=cfg["evaluation"]["check_episodes"],
     )

@@ -88,7 +88,7 @@ class Program:
         self.st = st
         self.p_ax = 0 if st.batched else None  # vmap axis of the traced parameters
         self.env = sim.LabmateEnv(sim_config(st.max_segments))
-        self.ctl = controller(st.n_max, st.kohonen, self.env.config)
+        self.ctl = controller(st.n_max, st.kohonen, self.env.config, st.lateral, st.max_degree)
         self._chunks: dict = {}
         self._eval_jit = None
         self.init = jax.jit(self._sharded(self.init_runs, n_args=2))
