@@ -18,7 +18,12 @@ installed ``dcsjax-avoidance``). One concern per module:
 
 * :mod:`~experiments.avoidance.config` — the schema of every key (static vs traced, defaults,
   ranges), resolving and validating a configuration;
-* :mod:`~experiments.avoidance.build` — worlds, controller, traced parameters, eq. 16;
+* :mod:`~experiments.avoidance.build` — worlds, controller, traced parameters, the initial
+  controller (eq. 16, a rules file or pre-trained: ``controller.init``);
+* :mod:`~experiments.avoidance.rules` — prior knowledge as fuzzy rule files (§2.3), the shipped
+  ``rules_path("labmate")``;
+* :mod:`~experiments.avoidance.pretrain` — supervised pre-training on the simulator's wanderer
+  (combining learning paradigms, §2);
 * :mod:`~experiments.avoidance.program` — the compiled program (training steps, evaluation);
 * :mod:`~experiments.avoidance.driver` — chunks, checkpoints, resume, progress;
 * :mod:`~experiments.avoidance.summary` — the results arrays, the summary, provenance;
@@ -48,8 +53,10 @@ from experiments.avoidance.config import (
     validate_config,
 )
 from experiments.avoidance.driver import Job, Stop, seed_keys, single_job
+from experiments.avoidance.pretrain import demonstrations, pretrained_network
 from experiments.avoidance.program import TRIAL_VARS, Program, get_program
 from experiments.avoidance.results import explain, load_agent, load_agents
+from experiments.avoidance.rules import load_rules, rules_path
 from experiments.avoidance.summary import final_collision_rate, summarize
 
 __all__ = [
@@ -62,6 +69,7 @@ __all__ = [
     "Static",
     "Stop",
     "build_params",
+    "demonstrations",
     "describe_keys",
     "evaluate",
     "explain",
@@ -70,10 +78,13 @@ __all__ = [
     "load",
     "load_agent",
     "load_agents",
+    "load_rules",
     "load_worlds",
     "make_config",
+    "pretrained_network",
     "resolve_config",
     "resolve_key",
+    "rules_path",
     "seed_keys",
     "single_job",
     "static_of",

@@ -5,7 +5,11 @@ The traced parameters of a run are the pytree ``{"agent", "sim_train", "sim_test
 "criterion", "prior"}``: the controller's :class:`dcsjax.ReinforceParams`, the simulator's
 :class:`sim.SimParams` in the training and the test world (the reward's weights, eqs. 17-18
 and ``r_final``, are fields of these: the environment owns its reward), the learned
-criterion's thresholds and the eq. 16 prior rule's values.
+criterion's thresholds and the eq. 16 prior rule's values. With ``controller.init`` =
+``"rules"`` or ``"pretrained"`` the prior also holds ``"net"``, the initial network built once
+on the host (from a rules file, :mod:`experiments.avoidance.rules`, or by supervised
+pre-training, :mod:`experiments.avoidance.pretrain`) and handed to every seed as a traced
+value: a new rules file or pre-training changes values only, never the compiled program.
 """
 
 from __future__ import annotations
@@ -15,6 +19,8 @@ import jax.numpy as jnp
 import sim
 from dcsjax.network import DCSParams
 from dcsjax.reinforce import ReinforceDCS, ReinforceParams
+from dcsjax.validation import ConfigError
+from experiments.avoidance.rules import RuleBase, load_rules
 
 PRIOR_KEYS = ("v0", "sigma_v0", "sigma_w0")
 
@@ -70,20 +76,68 @@ def build_params(cfg: dict, check_only: bool = False):
         sim.make_params(w, sonar=cfg["sim"]["sonar"], config=sim_config(w.max_segments), **s)
         for w in (train, test)
     )
+    c = cfg["controller"]
+    rules = prior_rules(cfg) if c["init"] == "rules" else None  # validated here, before jit
     if check_only:
         return None
     f32 = lambda v: jnp.asarray(v, jnp.float32)  # noqa: E731
+    prior = {k: f32(c[k]) for k in PRIOR_KEYS}
+    if c["init"] != "eq16":
+        prior["net"] = initial_network(cfg, sim_train, agent, rules)
     return {
         "agent": agent,
         "sim_train": sim_train,
         "sim_test": sim_test,
         "criterion": {k: f32(v) for k, v in cfg["criterion"].items()},
-        "prior": {k: f32(cfg["controller"][k]) for k in PRIOR_KEYS},
+        "prior": prior,
     }
+
+
+def prior_rules(cfg: dict) -> RuleBase:
+    """The validated rules file of ``controller.rules`` (errors name the key, the file, the
+    rule and the field)."""
+    c, r = cfg["controller"], cfg["reinforce"]
+    try:
+        return load_rules(
+            c["rules"],
+            n_inputs=sim_config(cfg["run"]["max_segments"]).n_sonars,
+            n_max=c["n_max"],
+            sigma_max=r["sigma_max"],
+            value_bound=r["value_bound"],
+        )
+    except ConfigError as e:  # "FILE: rule R 'field' ..."
+        raise ConfigError(f"controller.rules = {e}") from None
+
+
+def initial_network(cfg: dict, sim_train, agent_params, rules: RuleBase | None = None):
+    """The initial network of ``controller.init`` = ``"rules"`` (the rules file's rules in the
+    first units) or ``"pretrained"`` (:func:`experiments.avoidance.pretrain.pretrained_network`
+    in the training world), on the host."""
+    c = cfg["controller"]
+    sc = sim_config(sim_train.world.max_segments)  # the slots of the (fitted) training world
+    ctl = controller(c["n_max"], c["kohonen"], sc, c["lateral"], c["max_degree"])
+    if c["init"] == "rules":
+        return (rules or prior_rules(cfg)).network(ctl.config)
+    from experiments.avoidance.pretrain import pretrained_network
+
+    env = sim.LabmateEnv(sc)
+    return pretrained_network(
+        ctl,
+        env,
+        sim_train,
+        agent_params.dcs,
+        c["sigma_v0"],
+        c["sigma_w0"],
+        n_samples=c["pretrain_samples"],
+        n_units=c["pretrain_units"],
+    )
 
 
 def initial_agent(ctl: ReinforceDCS, params):
     """The controller at the start of a run: eq. 16's single rule at the free-space (time-out)
-    reading of the training world (:meth:`ReinforceDCS.prior`)."""
+    reading of the training world (:meth:`ReinforceDCS.prior`), or the network that
+    ``params["prior"]["net"]`` holds (``controller.init`` = ``"rules"`` or ``"pretrained"``)."""
     pr = params["prior"]
+    if "net" in pr:  # the pytree's structure is static: one branch is traced
+        return ctl.init(state=pr["net"])
     return ctl.prior(params["sim_train"].x_max, pr["v0"], pr["sigma_v0"], pr["sigma_w0"])

@@ -22,6 +22,7 @@ SHORTCUTS = {
     "sonar": ("sim", "sonar"),
     "world": ("run", "world"),
     "test_world": ("run", "test_world"),
+    "rules": ("controller", "rules"),
     "chunk_steps": ("run", "chunk_steps"),
     "eval_steps": ("run", "eval_steps"),
     "root_seed": ("run", "root_seed"),
@@ -41,10 +42,11 @@ def add_config_args(ap: argparse.ArgumentParser) -> None:
         kw = {"choices": list(k.choices)} if k.kind == "choice" else {}
         if k.kind == "int":
             kw["type"] = int
+        also = " and controller.init=rules" if opt == "rules" else ""
         ap.add_argument(
             "--" + opt.replace("_", "-"),
             dest=opt,
-            help=f"{k.help or k.dotted} (--set {k.dotted}; default {json.dumps(k.default)})",
+            help=f"{k.help or k.dotted} (--set {k.dotted}{also}; default {json.dumps(k.default)})",
             **kw,
         )
     ap.add_argument("--config", help="JSON config file: {section: {key: value}} or {key: value}")
@@ -71,11 +73,10 @@ def add_config_args(ap: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args) -> dict:
-    return resolve_config(
-        args.config,
-        args.set,
-        **{f"{sec}__{key}": getattr(args, opt) for opt, (sec, key) in SHORTCUTS.items()},
-    )
+    opts = {f"{sec}__{key}": getattr(args, opt) for opt, (sec, key) in SHORTCUTS.items()}
+    if args.rules is not None:  # --rules FILE: start from the rules in FILE
+        opts["controller__init"] = "rules"
+    return resolve_config(args.config, args.set, **opts)
 
 
 def parser(prog: str, description: str) -> argparse.ArgumentParser:

@@ -156,8 +156,65 @@ _KEYS: list[Key] = [
         help="center rule (eq. 15)",
     ),
     Key("controller", "v0", 0.3, False, range=(0.0, 5.0, False, False), help="eq. 16 speed"),
-    Key("controller", "sigma_v0", 0.1, False, range=(0.0, 10.0, True, False), help="eq. 16"),
-    Key("controller", "sigma_w0", 0.3, False, range=(0.0, 10.0, True, False), help="eq. 16"),
+    Key(
+        "controller",
+        "sigma_v0",
+        0.1,
+        False,
+        range=(0.0, 10.0, True, False),
+        help="eq. 16 (and every pre-trained unit's sigma_v)",
+    ),
+    Key(
+        "controller",
+        "sigma_w0",
+        0.3,
+        False,
+        range=(0.0, 10.0, True, False),
+        help="eq. 16 (and every pre-trained unit's sigma_w)",
+    ),
+    # [decision] prior knowledge beyond eq. 16 (paper §2.3, §4: "reinforcement learning must be
+    # augmented by incorporation of prior knowledge and/or additional self-supervised
+    # learning"), off by default: the paper's experiment starts from eq. 16's single rule
+    Key(
+        "controller",
+        "init",
+        "eq16",
+        True,
+        "choice",
+        choices=("eq16", "rules", "pretrained"),
+        help="the first rules: eq. 16's single rule (the paper), a rules file "
+        "(controller.rules), or pre-trained on the simulator's wanderer (controller.pretrain_*)",
+    ),
+    Key(
+        "controller",
+        "rules",
+        None,
+        True,
+        "path",
+        optional=True,
+        help="fuzzy rules JSON for controller.init = rules (null: none; shipped: "
+        "experiments.avoidance.rules_path('labmate'))",
+    ),
+    Key(
+        "controller",
+        "pretrain_samples",
+        32_000,
+        True,
+        "int",
+        (100, 10_000_000),
+        help="controller.init = pretrained: wanderer demonstrations (readings -> action) fitted",
+    ),
+    # [decision] half the default capacity: REINFORCE keeps room to insert rules of its own
+    Key(
+        "controller",
+        "pretrain_units",
+        50,
+        True,
+        "int",
+        (1, 100_000),
+        help="controller.init = pretrained: units the fit may grow (<= n_max; the rest are "
+        "left for REINFORCE's insertions)",
+    ),
     Key(
         "sim",
         "sonar",
@@ -397,6 +454,7 @@ def validate_config(cfg: dict) -> None:
             if name not in cfg[sec]:
                 raise ConfigError(f"{key.dotted} is missing")
             _check(key, cfg[sec][name])
+    _check_init(cfg["controller"])
     if cfg["criterion"]["early_stop"] > 0 and cfg["evaluation"]["check_episodes"] == 0:
         raise ConfigError(
             f"criterion.early_stop = {cfg['criterion']['early_stop']} needs periodic checks: "
@@ -405,6 +463,27 @@ def validate_config(cfg: dict) -> None:
     from experiments.avoidance.build import build_params
 
     build_params(cfg, check_only=True)
+
+
+def _check_init(c: dict) -> None:
+    """The keys of ``controller.init`` that only make sense together."""
+    init, rules = c["init"], c["rules"]
+    if init == "rules" and rules is None:
+        raise ConfigError(
+            "controller.init = 'rules' needs controller.rules: a rules JSON file (--rules FILE; "
+            "shipped: experiments.avoidance.rules_path('labmate'))"
+        )
+    if init != "rules" and rules is not None:
+        raise ConfigError(
+            f"controller.rules = {rules!r} is only read with controller.init = 'rules', not "
+            f"{init!r}: set controller.init = 'rules' (--rules FILE does both) or "
+            "controller.rules = null"
+        )
+    if init == "pretrained" and c["pretrain_units"] > c["n_max"]:
+        raise ConfigError(
+            f"controller.pretrain_units = {c['pretrain_units']} is out of range: must be <= "
+            f"controller.n_max = {c['n_max']}"
+        )
 
 
 def _check(key: Key, v) -> None:
@@ -425,7 +504,8 @@ def _check(key: Key, v) -> None:
         check_choice(key.dotted, v, key.choices)
     elif key.kind == "path":
         if not isinstance(v, str):
-            raise ConfigError(f"{key.dotted} must be a path to a world JSON file, got {v!r}")
+            what = "rules" if key.dotted == "controller.rules" else "world"
+            raise ConfigError(f"{key.dotted} must be a path to a {what} JSON file, got {v!r}")
     elif key.checked_by is None:
         lo, hi, lo_open, hi_open = key.range
         check_real(key.dotted, v, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open)
