@@ -394,6 +394,11 @@ def _config_ranges():
         out[f"sim.{k}"] = ("real", rng, safe)
     out["sim.sonar"] = ("choice", ["realistic", "ideal"])
     out["controller.kohonen"] = ("choice", ["modulated", "plain"])
+    out["controller.lateral"] = ("choice", ["dense", "lists"])
+    # keys valid only together with others (tested where they are defined): early stopping
+    # needs evaluation.check_episodes (tests/test_early_stop.py), controller.init's choices
+    # need a rules file or pretrain_units <= n_max (tests/test_prior_knowledge.py)
+    del out["criterion.early_stop"]
     return out
 
 
@@ -403,7 +408,8 @@ SECTION_OWNER = {"reinforce": "ReinforceParams", "dcs": "DCSParams", "sim": "Sim
 
 def test_config_ranges_cover_every_key():
     keys = {f"{s}.{k}" for s, d in A.DEFAULTS.items() for k in d}
-    assert keys - set(CONFIG_RANGES) == {"run.world", "run.test_world"}  # paths: see below
+    dependent = {"criterion.early_stop", "controller.init", "controller.rules"}
+    assert keys - set(CONFIG_RANGES) == {"run.world", "run.test_world"} | dependent  # see above
 
 
 def _owner(key: str) -> tuple[str, str]:
