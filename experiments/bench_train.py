@@ -5,6 +5,8 @@ reinforcement + trial records), JAX against a plain NumPy loop for one seed. Pri
     python -m experiments.bench_train --seeds 1,16 --steps 200 # a quick run
     python -m experiments.bench_train --end-to-end             # + a whole training run
     python -m experiments.bench_train --profile                # + where a step's time goes
+    python -m experiments.bench_train --seeds 1024 --lateral lists --max-degree 16 --ab
+                                      # dense against neighbour lists, alternating chunks
 
 What is timed, and what each number of the JSON means: :mod:`experiments.avoidance.bench` (the
 training step at each seed count, compilations, state size, the NumPy comparison, end to end)
@@ -21,6 +23,7 @@ import sys
 from pathlib import Path
 
 from experiments.avoidance.bench import (
+    bench_ab,
     bench_jax,
     bench_numpy,
     compile_logging,
@@ -77,6 +80,26 @@ def parse_args(argv):
         help="config override passed to experiments.avoidance.resolve_config",
     )
     ap.add_argument(
+        "--lateral",
+        choices=("dense", "lists"),
+        default=None,
+        help="the controller's lateral storage (--set controller.lateral=...; default: the "
+        "config's, dense)",
+    )
+    ap.add_argument(
+        "--max-degree",
+        type=int,
+        default=None,
+        help="neighbour slots per unit with --lateral lists (--set controller.max_degree=...)",
+    )
+    ap.add_argument(
+        "--ab",
+        action="store_true",
+        help="A/B instead of the table: the configuration without --lateral/--max-degree (A) "
+        "against it with them (B), chunks timed in alternation in this process, --repeats "
+        "pairs per seed count (one device, no NumPy reference)",
+    )
+    ap.add_argument(
         "--end-to-end",
         action="store_true",
         help="also time python -m experiments.avoidance (subprocess)",
@@ -126,6 +149,15 @@ def parse_args(argv):
         bad = [n for n in args.seed_list if n % args.devices]
         if bad:
             ap.error(f"--seeds {bad} are not multiples of --devices = {args.devices}")
+    args.lateral_sets = [
+        f"controller.{k}={v}"
+        for k, v in (("lateral", args.lateral), ("max_degree", args.max_degree))
+        if v is not None
+    ]
+    if args.ab and not args.lateral_sets:
+        ap.error("--ab compares against --lateral/--max-degree: give at least one of them")
+    if args.ab and args.devices > 1:
+        ap.error("--ab runs on one device: leave out --devices")
     for name in ("steps", "repeats", "profile_batch", "profile_steps", "profile_warmup"):
         v = getattr(args, name)
         if v is not None and v < (10 if name in ("steps", "profile_warmup") else 1):
@@ -137,28 +169,43 @@ def main(argv=None) -> dict:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(argv)
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    sets = args.set if args.ab else [*args.set, *args.lateral_sets]
     out = {
         "machine": machine_info(" ".join([PROG, *argv])),
         "setup": {
             "world": "training",
             "sonar": "realistic (default config)",
             "trials_buffer": args.trials,
-            "config_overrides": args.set,
+            "config_overrides": sets,
             "repeats": args.repeats,
             "note": "Program.chunk(..., 'sim_train', n_steps, learn=True, record=True) as train()",
         },
     }
-    if args.numpy_steps:
+    if args.ab:
+        out["ab"] = [
+            bench_ab(
+                n,
+                args.steps or default_steps(n),
+                args.repeats,
+                args.trials,
+                sets,
+                [*sets, *args.lateral_sets],
+                log,
+            )
+            for n in args.seed_list
+        ]
+    if args.numpy_steps and not args.ab:
         log(f"NumPy reference: {args.numpy_steps} steps of one seed")
-        out["numpy_one_seed"] = bench_numpy(args.numpy_steps, args.trials, args.set)
+        out["numpy_one_seed"] = bench_numpy(args.numpy_steps, args.trials, sets)
     rows = []
-    for n in args.seed_list:
+    for n in [] if args.ab else args.seed_list:
         steps = args.steps or default_steps(n)
-        row = bench_jax(n, steps, args.repeats, args.trials, args.set, log, args.devices)
+        row = bench_jax(n, steps, args.repeats, args.trials, sets, log, args.devices)
         if args.numpy_steps:
             row["ratio_to_numpy"] = row["agent_steps_per_s"] / out["numpy_one_seed"]["steps_per_s"]
         rows.append(row)
-    out["jax"] = rows
+    if rows:
+        out["jax"] = rows
     if args.profile:
         out["profile"] = profile(
             args.profile_batch,
@@ -166,11 +213,11 @@ def main(argv=None) -> dict:
             args.repeats,
             args.trials,
             args.profile_warmup,
-            args.set,
+            sets,
             log,
         )
     if args.end_to_end:
-        out["end_to_end"] = end_to_end(args.e2e_seeds, args.e2e_trials, args.set, log)
+        out["end_to_end"] = end_to_end(args.e2e_seeds, args.e2e_trials, sets, log)
     out["peak_rss_bytes"] = peak_rss_bytes()
     out["peak_rss_note"] = "ru_maxrss of this whole process (JAX included), not per seed count"
     text = json.dumps(out, indent=2)

@@ -30,6 +30,12 @@ it, each call continuing from the carry of the one before (the networks grow as 
   parameters;
   ``ratio_to_numpy`` = JAX agent-steps/s ÷ NumPy steps/s.
 
+**A/B** (``--ab``, :func:`bench_ab`): the default configuration (A) against the same with
+other ``--set`` values (B, e.g. ``controller.lateral=lists``), both programs built and
+compiled in one process and their chunks timed in alternation (``AB``, then ``BA``, ...; each
+program continues from its own carry), so both see the same machine load;
+``speedup_b_over_a`` is the median over the pairs of ``seconds_a / seconds_b``.
+
 **End to end** (``--end-to-end``): ``python -m experiments.avoidance --seeds 256 --trials 1000
 --no-plots --out <tmp>`` (evaluation as default) in a subprocess; its wall time (imports,
 compile, training, evaluations, result files) and its own summary's ``wall_seconds``.
@@ -284,6 +290,85 @@ def bench_jax(
             f"seeds {n_seeds:5d} x {st.chunk_steps} steps: {row['agent_steps_per_s']:,.0f} "
             f"agent-steps/s, first call {first:.1f} s, recompiled for new values: "
             f"{row['changed_hyperparameters']['recompiled']}"
+        )
+    return row
+
+
+def bench_ab(
+    n_seeds: int, n_steps: int, repeats: int, trials: int, sets_a=(), sets_b=(), log=None
+) -> dict:
+    """A against B: ``Program.chunk`` of two configurations in alternation in this process
+    (see the module docstring). ``repeats`` timed pairs after one warm-up (compiling) call of
+    each."""
+    sides = {}
+    for name, sets in (("a", sets_a), ("b", sets_b)):
+        cfg = make_config(n_seeds, n_steps, trials, sets)
+        st = static_of(cfg)
+        prog, params = get_program(st), build_params(cfg)
+        skeys = seed_keys(cfg["run"]["root_seed"], st.n_seeds)
+        side = {"prog": prog, "params": params, "skeys": skeys, "st": st, "times": []}
+        side["carry"] = jax.block_until_ready(prog.init(skeys, params))
+        sides[name] = side
+
+    def chunk(side, i):
+        t0 = time.perf_counter()
+        side["carry"] = jax.block_until_ready(
+            side["prog"].chunk(
+                side["carry"],
+                chunk_keys(side["skeys"], i),
+                side["params"],
+                "sim_train",
+                n_steps=side["st"].chunk_steps,
+                learn=True,
+                record=True,
+            )
+        )
+        return time.perf_counter() - t0
+
+    first = {name: chunk(side, 0) for name, side in sides.items()}
+    for r in range(repeats):
+        for name in "ab" if r % 2 == 0 else "ba":
+            sides[name]["times"].append(chunk(sides[name], 1 + r))
+    ta, tb = sides["a"]["times"], sides["b"]["times"]
+    row = {
+        "seeds": n_seeds,
+        "steps": n_steps,
+        "repeats": repeats,
+        "order": "alternating pairs: AB, BA, AB, ...",
+        "sets_a": list(sets_a),
+        "sets_b": list(sets_b),
+        "first_call_s": first,
+        "seconds_a": ta,
+        "seconds_b": tb,
+        "speedup_per_pair": [a / b for a, b in zip(ta, tb)],
+        "speedup_b_over_a": statistics.median(a / b for a, b in zip(ta, tb)),
+        "speedup_of_medians": statistics.median(ta) / statistics.median(tb),
+        "agent_steps_per_s_a": n_seeds * n_steps / statistics.median(ta),
+        "agent_steps_per_s_b": n_seeds * n_steps / statistics.median(tb),
+    }
+    for name, side in sides.items():
+        c = side["carry"]
+        row[f"state_bytes_per_seed_{name}"] = tree_nbytes(c) / n_seeds
+        row[f"agent_bytes_per_seed_{name}"] = tree_nbytes(c["agent"]) / n_seeds
+        lat = c["agent"].net.lateral
+        row[f"lateral_bytes_per_seed_{name}"] = tree_nbytes(lat) / n_seeds
+        if hasattr(lat, "overflows"):
+            row[f"overflows_{name}"] = int(np.asarray(lat.overflows).sum())
+    same = all(
+        np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
+        for x, y in zip(
+            jax.tree.leaves(sides["a"]["carry"]["buffer"]),
+            jax.tree.leaves(sides["b"]["carry"]["buffer"]),
+        )
+    )
+    row["same_trial_records"] = bool(same)
+    if log:
+        log(
+            f"A/B seeds {n_seeds} x {n_steps} steps, {repeats} pairs: B/A speedup "
+            f"{row['speedup_b_over_a']:.3f} (per pair "
+            + ", ".join(f"{x:.3f}" for x in row["speedup_per_pair"])
+            + f"); state per seed {row['state_bytes_per_seed_a']:,.0f} B (A), "
+            f"{row['state_bytes_per_seed_b']:,.0f} B (B)"
         )
     return row
 
