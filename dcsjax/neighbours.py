@@ -153,7 +153,7 @@ def units_mask(units: Array, n: int) -> Array:
 
     A comparison of every unit with every slot (``n × K``), not a scatter: under ``vmap`` on
     CPU XLA runs a scatter as a loop over its updates, the comparison as one vectorized pass
-    **[decision]** (measured in the training step; see the README of ``dcsjax``)."""
+    (faster in a micro-benchmark at 1024 seeds, n = 100, K = 16) **[decision]**."""
     return jnp.any(jnp.arange(n, dtype=jnp.int32)[:, None] == units[None, :], axis=-1)
 
 
@@ -171,37 +171,31 @@ def column_mask(lists: NeighbourLists, unit: Array) -> Array:
 def _slot_for(idx: Array, w: Array, unit: Array) -> tuple[Array, Array]:
     """Where ``unit`` goes in a row ``(idx, w)``: its own slot when present, else the first
     free slot, else the weakest connection's slot (the overflow rule). Also returns whether
-    that last case (an overflow) applies."""
+    that last case (an overflow) applies.
+
+    One key per slot ranks the three cases (−2: ``unit`` itself, −1: free, else the strength;
+    strengths are > 0), ties go to the lowest unit index (−1 for every free slot) and then
+    to the lowest slot: three reductions over ``K``."""
     k = idx.shape[-1]
-    slots = jnp.arange(k, dtype=jnp.int32)
-    present = idx == unit
-    used = idx >= 0
-    w_min = jnp.min(jnp.where(used, w, jnp.inf))
-    weakest = used & (w == w_min)
-    big = jnp.iinfo(jnp.int32).max
-    victim_unit = jnp.min(jnp.where(weakest, idx, big))
-    victim = jnp.min(jnp.where(weakest & (idx == victim_unit), slots, k))
-    first_free = jnp.min(jnp.where(used, k, slots))
-    own = jnp.min(jnp.where(present, slots, k))
-    has, has_free = jnp.any(present), jnp.any(~used)
-    slot = jnp.where(has, own, jnp.where(has_free, first_free, victim))
-    return slot, ~has & ~has_free
-
-
-def _put(idx: Array, w: Array, slot: Array, unit: Array, strength, ok: Array):
-    """Row ``(idx, w)`` with slot ``slot`` set to ``(unit, strength)`` where ``ok``."""
-    sel = (jnp.arange(idx.shape[-1]) == slot) & ok
-    return jnp.where(sel, unit, idx).astype(idx.dtype), jnp.where(sel, strength, w)
+    key = jnp.where(idx == unit, -2.0, jnp.where(idx >= 0, w, -1.0))
+    m = jnp.min(key)
+    cand = key == m
+    u = jnp.min(jnp.where(cand, idx, jnp.iinfo(jnp.int32).max))
+    slot = jnp.min(jnp.where(cand & (idx == u), jnp.arange(k, dtype=jnp.int32), k))
+    return slot, m >= 0
 
 
 def connect(lists: NeighbourLists, i: Array, j: Array, ok: Array) -> NeighbourLists:
-    """``C[i, j] = 1`` where ``ok`` (the overflow rule makes room in a full row)."""
+    """``C[i, j] = 1`` where ``ok`` (the overflow rule makes room in a full row). Writes one
+    slot, not the row: under ``vmap`` a scatter of one element per network (with the
+    three-reduction slot search, eq. 4 on the lists ran 1.5x faster at 1024 seeds than
+    writing whole rows)."""
     idx, w = lists.index[i].astype(jnp.int32), lists.strength[i]
     slot, over = _slot_for(idx, w, j)
-    idx, w = _put(idx, w, slot, j, 1.0, ok)
+    new_j = jnp.where(ok, j, idx[slot]).astype(lists.index.dtype)
     return lists.replace(
-        index=lists.index.at[i].set(idx.astype(lists.index.dtype)),
-        strength=lists.strength.at[i].set(w),
+        index=lists.index.at[i, slot].set(new_j),
+        strength=lists.strength.at[i, slot].set(jnp.where(ok, 1.0, w[slot])),
         overflows=lists.overflows + (ok & over).astype(jnp.int32),
     )
 
@@ -245,7 +239,8 @@ def hebbian_rows(
     idx = jnp.where(keep, idx, EMPTY)
     w = jnp.where(keep, decayed, 0.0)
     slot, over = _slot_for(idx, w, sec)  # sec's slot was freed: the first free slot
-    idx, w = _put(idx, w, slot, sec, 1.0, jnp.ones((), bool))
+    sel = jnp.arange(idx.shape[-1]) == slot
+    idx, w = jnp.where(sel, sec, idx), jnp.where(sel, 1.0, w)
     old_idx, old_w = lists.index[bmu], lists.strength[bmu]
     out = lists.replace(
         index=lists.index.at[bmu].set(jnp.where(ok, idx, old_idx).astype(old_idx.dtype)),

@@ -71,6 +71,9 @@ class DCSConfig:
     dim: int
     outputs: Any = (("y", (1,)),)
     lateral: str = "dense"
+    # [decision] K = 16 by default: in the avoidance experiment (n_max = 100, 32 seeds x 2000
+    # trials, 380k steps each) 22 seeds never needed a 17th slot and the other 10 dropped
+    # 1-7 connections each; K = 12 dropped 12-105 per seed, K = 8 about 1,500, K = 24 none
     max_degree: int = 16
 
     def __post_init__(self):
