@@ -61,8 +61,8 @@ class DCSConfig:
         for a pure vector quantizer.
       lateral: how the lateral matrix ``C`` is stored: ``"dense"`` (default, ``f32[N, N]``)
         or ``"lists"`` (bounded-degree neighbour lists, :mod:`dcsjax.neighbours`: ``K`` slots
-        per unit, and every update touches only the bmu's neighbourhood). Without an overflow
-        both give bit-identical results (tested).
+        per unit; eq. 4, eq. 15 and the insertions read and write only the rows of the units
+        they concern). Without an overflow both give bit-identical results (tested).
       max_degree: ``K``, the slots per unit of ``lateral="lists"`` (>= 2: a unit inserted
         between two others starts with both); ignored for ``"dense"``.
     """

@@ -88,6 +88,9 @@ def test_converters_round_trip_and_keep_the_strongest():
     assert np.array_equal(nb.to_dense_numpy(lists), lat)
     assert np.array_equal(np.asarray(jax.jit(nb.to_dense)(lists)), lat)
     assert np.array_equal(np.asarray(lists, np.float64), lat)  # __array__ for host code
+    state = net.from_prototypes(LISTS, np.zeros((N, D)), {"y": np.zeros((N, 2)), "v": np.zeros(N)})
+    state = state.replace(lateral=lists)
+    assert np.array_equal(np.asarray(jax.jit(net.lateral_matrix)(state)), lat)
     # a row of 7 connections into 3 slots: the 3 strongest stay; equal strengths -> lower index
     row = np.zeros((8, 8), np.float32)
     row[0, 1:] = [0.5, 0.9, 0.5, 0.2, 0.9, 0.5, 0.1]
