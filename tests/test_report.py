@@ -71,6 +71,8 @@ def test_realistic_vs_ideal_effect_and_pairing():
     assert e["seeds_needed_for_learned"] == seeds_needed(test="proportions", p1=0.75, p2=0.25)
     text = RP.markdown([RP.row(*a), RP.row(*b)], [e])
     assert "r: realistic, progress 5" in text and "+50 points" in text
+    one = RP._pct({"fraction": 1 / 256, "wilson95": list(wilson_interval(1, 256))})
+    assert one == "0.4 % [0.1, 2.2]"
 
 
 def test_the_command_line_refuses_what_is_not_a_results_directory(tmp_path, capsys):

@@ -142,8 +142,10 @@ def pairs(conds: list[tuple[dict, object]], dim: str = "sonar", a="realistic", b
 
 
 def _pct(f: dict) -> str:
+    """``12 % [8, 17]``; one decimal below 10 % (1 of 256 seeds is 0.4 %, not 0 %)."""
     lo, hi = f["wilson95"]
-    return f"{100 * f['fraction']:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
+    nd = 1 if 0 < f["fraction"] < 0.1 or 0 < hi < 0.1 else 0
+    return f"{100 * f['fraction']:.{nd}f} % [{100 * lo:.{nd}f}, {100 * hi:.{nd}f}]"
 
 
 def _med(q, fmt="{:.2f}") -> str:
