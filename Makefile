@@ -31,7 +31,7 @@ dcs-demo: $(VENV)/.installed
 test: $(VENV)/.installed-test
 	$(BIN)/python -m ruff check .
 	ulimit -s unlimited 2>/dev/null || ulimit -s 65536 2>/dev/null || true; \
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=15
 
 lint: $(VENV)/.installed-test
 	$(BIN)/python -m ruff check .

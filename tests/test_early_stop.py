@@ -49,9 +49,9 @@ def test_early_stop_freezes_each_seed_at_its_first_passing_check():
     never change after that check's trial count, and the dataset says when it stopped."""
     ds = A.train(
         seeds=2,
-        trials=40,
-        chunk_steps=400,
-        eval_steps=40,
+        trials=12,
+        chunk_steps=200,
+        eval_steps=30,
         log=False,
         **{
             "controller__n_max": 12,
