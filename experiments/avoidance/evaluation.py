@@ -135,11 +135,20 @@ def run_check(prog, agents, params, skeys, cfg: dict, index: int) -> dict:
 def pooled(totals: dict, dt) -> tuple[np.ndarray, np.ndarray]:
     """Per run, over its episodes (``totals`` arrays ``[R, K]``): mean speed (m/s: distance
     over driving time) and collisions per 100 m (collisions over max(distance, 1 m))."""
+    return _pooled(*_episode_arrays(totals, dt))
+
+
+def _episode_arrays(totals: dict, dt):
+    """Distance, collisions and driving time per run and episode (float64 ``[R, K]``)."""
     dt = np.asarray(dt, np.float64).reshape(-1, 1) if np.ndim(dt) else float(dt)
     d = np.asarray(totals["distance"], np.float64)
     c = np.asarray(totals["collisions"], np.float64)
-    t = np.asarray(totals["steps"], np.float64) * dt
-    return d.sum(1) / np.maximum(t.sum(1), 1e-9), 100.0 * c.sum(1) / np.maximum(d.sum(1), 1.0)
+    return d, c, np.asarray(totals["steps"], np.float64) * dt
+
+
+def _pooled(d, c, t):
+    """Speed and collisions per 100 m of the episodes summed along the last axis."""
+    return d.sum(-1) / np.maximum(t.sum(-1), 1e-9), 100.0 * c.sum(-1) / np.maximum(d.sum(-1), 1.0)
 
 
 def meets_criterion(speed, c100, criterion: dict):
@@ -160,18 +169,15 @@ def metrics(totals: dict, dt, criterion: dict) -> dict:
     names = list(CONDITIONS)
     k = totals[names[0]]["distance"].shape[1]
     idx = rng.integers(0, k, size=(N_BOOT, k))
-    dt = np.asarray(dt, np.float64).reshape(-1, 1) if np.ndim(dt) else float(dt)
     speed, c100, speed_ci, c100_ci = [], [], [], []
     for name in names:
-        d = np.asarray(totals[name]["distance"], np.float64)
-        c = np.asarray(totals[name]["collisions"], np.float64)
-        t = np.asarray(totals[name]["steps"], np.float64) * dt
-        sp, cc = pooled(totals[name], dt)
+        d, c, t = _episode_arrays(totals[name], dt)
+        sp, cc = _pooled(d, c, t)
         speed.append(sp)
         c100.append(cc)
-        bd, bc, bt = d[:, idx].sum(-1), c[:, idx].sum(-1), t[:, idx].sum(-1)  # [R, B]
-        speed_ci.append(np.percentile(bd / np.maximum(bt, 1e-9), [2.5, 97.5], axis=1).T)
-        c100_ci.append(np.percentile(100.0 * bc / np.maximum(bd, 1.0), [2.5, 97.5], axis=1).T)
+        bsp, bcc = _pooled(d[:, idx], c[:, idx], t[:, idx])  # [R, B] resampled episodes
+        speed_ci.append(np.percentile(bsp, [2.5, 97.5], axis=1).T)
+        c100_ci.append(np.percentile(bcc, [2.5, 97.5], axis=1).T)
     speed, c100 = np.stack(speed, 1), np.stack(c100, 1)
     meets = meets_criterion(speed, c100, criterion)
     return {
