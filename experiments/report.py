@@ -3,6 +3,7 @@ point of a sweep) from the final evaluation, and realistic vs idealized sonar as
 (:mod:`experiments.avoidance.report`).
 
     python -m experiments.report runs/p256r runs/p256i runs/sw96 --json runs/report.json
+    python -m experiments.report runs/prior_rules runs/prior_pre --versus runs/best128r
 """
 
 from __future__ import annotations
@@ -13,8 +14,8 @@ import sys
 from pathlib import Path
 
 from dcsjax.results import ResultsError
-from dcsjax.validation import ConfigError
-from experiments.avoidance.report import report
+from dcsjax.validation import ConfigError, check_real
+from experiments.avoidance.report import GOAL_COLLISIONS, GOAL_SPEED, report
 
 
 def main(argv=None) -> int:
@@ -25,9 +26,28 @@ def main(argv=None) -> int:
     )
     ap.add_argument("runs", nargs="+", type=Path, help="results directories (runs or sweeps)")
     ap.add_argument("--json", type=Path, help="also write the numbers as JSON here")
+    ap.add_argument(
+        "--versus",
+        type=Path,
+        help="a reference run (e.g. learning from scratch): every condition is compared with it",
+    )
+    ap.add_argument(
+        "--goal-speed",
+        type=float,
+        default=GOAL_SPEED,
+        help=f"m/s a useful policy drives at least (default {GOAL_SPEED})",
+    )
+    ap.add_argument(
+        "--goal-collisions",
+        type=float,
+        default=GOAL_COLLISIONS,
+        help=f"collisions per 100 m a useful policy has at most (default {GOAL_COLLISIONS})",
+    )
     args = ap.parse_args(argv)
     try:
-        text, record = report(args.runs)
+        check_real("--goal-speed", args.goal_speed, lo=0.0, hi=10.0)
+        check_real("--goal-collisions", args.goal_collisions, lo=0.0, hi=1e6)
+        text, record = report(args.runs, args.versus, args.goal_speed, args.goal_collisions)
     except (ConfigError, ResultsError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -22,6 +22,7 @@ from experiments.avoidance import pretrain
 from experiments.avoidance.build import controller, initial_agent, sim_config
 from experiments.avoidance.cli import main
 from experiments.avoidance.config import with_defaults
+from experiments.avoidance.evaluation import CONDITIONS
 
 ROOT = Path(__file__).resolve().parents[1]
 LABMATE = A.rules_path("labmate")
@@ -421,3 +422,41 @@ def test_rules_follow_the_lateral_storage():
     assert np.all(c[:9, :9] == 1.0 - np.eye(9)) and not c[9:].any()
     for k in ("mu", "sigma", "value"):
         np.testing.assert_array_equal(lists.outputs[k], dense.outputs[k])
+
+
+def test_evaluate_initial_is_the_final_evaluation_of_a_controller_that_cannot_learn():
+    """Every rate zero, no insertion, no forgetting, no deletion: training leaves the prior as it
+    was, so its final evaluation (same seeds, same episode keys) must equal evaluate_initial's
+    bit for bit; a prior that learns must not."""
+    frozen = dict(
+        reinforce__beta=0.0,
+        reinforce__beta_mu=0.0,
+        reinforce__beta_sigma=0.0,
+        dcs__eps_b=0.0,
+        dcs__eps_n=0.0,
+        dcs__act_threshold=0.0,
+        dcs__err_threshold=1e30,
+        dcs__alpha=1.0,
+        dcs__theta=0.0,
+    )
+    kw = dict(
+        seeds=3,
+        trials=4,
+        chunk_steps=300,
+        eval_steps=200,
+        evaluation__episodes=4,
+        controller__n_max=30,
+        controller__init="rules",
+        controller__rules=str(A.rules_path("labmate")),
+    )
+    ev = A.evaluate_initial(**kw)
+    assert list(ev.condition.values) == list(CONDITIONS)
+    ds = A.train(**kw, **frozen, log=False)
+    for v in ("final_speed", "final_collisions_per_100m", "final_meets"):
+        np.testing.assert_array_equal(ds[v].values, ev[v].values, err_msg=v)
+    learned = A.train(**kw, log=False)
+    mean = dict(condition="test_mean")
+    assert not np.array_equal(learned.final_speed.sel(mean).values, ev.final_speed.sel(mean).values)
+    # the wanderer does not depend on the controller: the same either way
+    w = dict(condition="wanderer_test")
+    np.testing.assert_array_equal(learned.final_speed.sel(w).values, ev.final_speed.sel(w).values)

@@ -80,3 +80,48 @@ def test_the_command_line_refuses_what_is_not_a_results_directory(tmp_path, caps
 
     assert main([str(tmp_path)]) == 2
     assert "holds no results" in capsys.readouterr().err
+
+
+def test_useful_policies_and_the_collision_cost_against_a_hand_computation():
+    ds = _dataset([True, True, False, False], [1.0, 6.0, 3.0, 5.0])
+    ds["final_speed"].loc[{"seed": 2, "condition": "test_mean"}] = 0.19
+    # seed s collides in trials 0..s; first passing checks after trials 2 and 0 (seeds 1, 3)
+    coll = np.zeros((4, 10), np.float32)
+    for s in range(4):
+        coll[s, : s + 1] = 1.0
+    ds["collided"] = (("seed", "trial"), coll)
+    ds["trials_to_first_check"] = (("seed",), np.array([-1, 2, -1, 0]))
+    # useful: >= 0.2 m/s and <= 5 collisions / 100 m: seeds 0 and 3 (seed 1 collides 6, seed 2
+    # drives 0.19 m/s)
+    assert RP.useful(ds).tolist() == [True, False, False, True]
+    assert RP.useful(ds, goal_speed=0.1, goal_collisions=6.0).tolist() == [True] * 4
+    total, upto, passed = RP.collision_cost(ds)
+    assert total.tolist() == [1, 2, 3, 4]
+    # until the first check: seed 1 paid trials 0 and 1 (2), seed 3 nothing yet (0); seeds 0 and
+    # 2 never passed: their whole run
+    assert upto.tolist() == [1, 2, 3, 0] and passed.tolist() == [False, True, False, True]
+    r = RP.row({"run": "x", "sonar": "realistic", "progress": 20.0, "init": "rules"}, ds)
+    assert r["useful_at_end"]["k"] == 2 and r["first_check_passed"]["k"] == 2
+    assert r["collisions_to_first_check"] == [0.5, 1.0, 1.5]
+    # lasting checks (seeds 1, 2, 3) and useful (0, 3): only seed 3
+    assert r["useful_and_lasting"]["k"] == 1
+    assert RP.name(r) == "x: realistic, progress 20, rules"
+
+
+def test_a_condition_against_a_reference():
+    ref = (
+        {"run": "scratch", "sonar": "realistic", "progress": 20.0},
+        _dataset([0, 0, 1, 0], [9, 9, 1, 9]),
+    )
+    prior = _dataset([1, 1, 1, 0], [1, 1, 1, 9])
+    prior["collided"] = prior["collided"] * 0.0  # a prior that never collides while learning
+    v = RP.versus(({"run": "rules", "sonar": "realistic", "progress": 20.0}, prior), ref)
+    assert v["learned_difference"][0] == pytest.approx(0.5)
+    assert v["useful_difference"][0] == pytest.approx(0.5)
+    # scratch: odd seeds collided once -> median 0.5; the prior 0
+    assert v["collisions_total_median_difference"][0] == pytest.approx(-0.5)
+    # P(prior < scratch) + P(tie) / 2: scratch has 1 for half its seeds, 0 (a tie) for the rest
+    assert v["p_fewer_collisions_total"][0] == pytest.approx(0.5 + 0.5 * 0.5)
+    text = RP.markdown([RP.row(*ref)], [], [v])
+    assert "rules: realistic, progress 20 vs scratch: realistic, progress 20" in text
+    assert "+50 points" in text

@@ -39,7 +39,14 @@ installed ``dcsjax-avoidance``). One concern per module:
 * :mod:`~experiments.avoidance.cli` — the command line.
 """
 
-from experiments.avoidance.api import evaluate, load, make_config, train, train_or_load
+from experiments.avoidance.api import (
+    evaluate,
+    evaluate_initial,
+    load,
+    make_config,
+    train,
+    train_or_load,
+)
 from experiments.avoidance.build import build_params, load_worlds
 from experiments.avoidance.config import (
     DEFAULTS,
@@ -72,6 +79,7 @@ __all__ = [
     "demonstrations",
     "describe_keys",
     "evaluate",
+    "evaluate_initial",
     "explain",
     "final_collision_rate",
     "get_program",

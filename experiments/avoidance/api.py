@@ -173,6 +173,45 @@ def evaluate(
     )
 
 
+def evaluate_initial(config: dict | str | Path | None = None, **settings):
+    """The final evaluation of the controllers the seeds *start* from, before any learning.
+
+    The same protocol as the end of :func:`train` (``evaluation.episodes`` episodes per seed
+    from fixed poses, every condition of the final evaluation: test and training world, mean
+    and sampled actions, the wanderer), applied to the initial agents of ``config`` (eq. 16's
+    rule, a rules file or the pre-trained network: ``controller.init``). With the same
+    ``run.root_seed`` and seeds, each seed's episodes use the keys its trained controller is
+    evaluated with, so ``evaluate_initial(cfg)`` vs ``train(cfg)`` says whether learning
+    improved on the prior or forgot it. Returns an :class:`xarray.Dataset` over ``(seed,
+    condition)`` of ``final_speed``, ``final_collisions_per_100m`` (with ``_ci``) and
+    ``final_meets``, named as in the results.
+    """
+    import xarray as xr
+
+    from experiments.avoidance.evaluation import CONDITIONS, metrics, run_final_evaluation
+
+    cfg = make_config(config, **settings)
+    job = driver.single_job(cfg, None, n_devices=1)
+    prog = get_program(job.st)
+    carry = prog.init(job.skeys, job.params)
+    totals = run_final_evaluation(prog, carry["agent"], job.params, job.skeys, cfg)
+    totals = jax.tree.map(np.asarray, totals)
+    m = metrics(totals, job.params["sim_test"].dt, job.params["criterion"])
+    names = list(CONDITIONS)
+    data = {
+        f"final_{k}": (
+            ("seed", "condition", "bound") if k.endswith("_ci") else ("seed", "condition"),
+            v,
+        )
+        for k, v in m.items()
+    }
+    return xr.Dataset(
+        data,
+        coords={"seed": np.arange(job.n_real), "condition": names, "bound": ["lo", "hi"]},
+        attrs={"config": json.dumps(cfg)},
+    )
+
+
 def train_or_load(out, config: dict | str | Path | None = None, **settings):
     """The results of ``config`` in ``out``: loaded when ``out`` holds a finished run of exactly
     this configuration, trained there otherwise (resumed from its checkpoint when one is

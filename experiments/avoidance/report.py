@@ -11,6 +11,21 @@ wanderer under the same protocol (same episodes); the fractions diverged and tra
 >= 20 trials of at most two steps), each with a Wilson interval; units used; and the training
 records' speed and collisions per 100 m over the last 10 % of trials.
 
+**Useful at the end** (the science issue's goal, stricter than the criterion): the mean-action
+controller drives at least ``goal_speed`` (0.2 m/s) with at most ``goal_collisions`` (5)
+collisions per 100 m in the test world on the final evaluation; *and lasting*: useful at the
+end and its periodic checks ended in a lasting pass.
+
+**The cost of learning** (what a real robot pays): per seed, the training collisions over the
+whole run, and until its first passing check (seeds that never passed one are counted over the
+whole run and reported as censored).
+
+**Against a reference condition** (``versus``, e.g. learning from scratch vs starting from
+prior knowledge, same seeds): the differences of the learned-at-end and useful fractions with
+bootstrap intervals, the median difference of the whole run's collisions with its interval,
+the probability that a seed of the condition pays fewer collisions than one of the reference,
+and a Mann-Whitney test.
+
 Realistic vs idealized, for conditions that differ only in the sonar (same seeds, trials and
 other grid values): the difference of the learned-at-end fractions with a bootstrap interval,
 the probability that a seed of the realistic condition has fewer collisions per 100 m than one
@@ -34,10 +49,14 @@ from dcsjax.stats import (
     seeds_needed,
     wilson_interval,
 )
+from dcsjax.validation import ConfigError
 from experiments.avoidance.compare import markdown_table
 from experiments.avoidance.results import load
 
 TRAPPED_RUN = 20  # trials of <= 2 steps in a row (summary.trapped_runs)
+# the science issue's goal: a useful policy, faster than the criterion's 0.1 m/s
+GOAL_SPEED = 0.2  # m/s, mean action, test world, final evaluation
+GOAL_COLLISIONS = 5.0  # per 100 m
 BOOT_SEED = 20261215
 
 
@@ -48,6 +67,7 @@ def conditions(path: Path) -> list[tuple[dict, object]]:
     cfg = json.loads(ds.attrs["config"])
     base = {"run": Path(path).name, "sonar": cfg["sim"]["sonar"]}
     base["progress"] = cfg["reward"]["progress"]
+    base["init"] = cfg["controller"].get("init", "eq16")
     grid = [d for d in ds["learned_at_end"].dims if d != "seed"]
     out = []
     for values in itertools.product(*(ds[d].values.tolist() for d in grid)):
@@ -68,7 +88,30 @@ def _q(x: np.ndarray) -> list[float] | None:
     return np.percentile(x, [25, 50, 75]).tolist() if x.size else None
 
 
-def row(label: dict, ds) -> dict:
+def useful(ds, goal_speed: float = GOAL_SPEED, goal_collisions: float = GOAL_COLLISIONS):
+    """Per seed: the final mean-action controller is useful in the test world (see the module
+    docstring)."""
+    sp = ds["final_speed"].sel(condition="test_mean").values
+    c = ds["final_collisions_per_100m"].sel(condition="test_mean").values
+    return (sp >= goal_speed) & (c <= goal_collisions)
+
+
+def collision_cost(ds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per seed: training collisions over the whole run, until the first passing check (the
+    whole run where none passed) and whether one passed."""
+    coll = np.nan_to_num(ds["collided"].values.astype(np.float64))
+    total = coll.sum(axis=1)
+    if "trials_to_first_check" not in ds:
+        return total, total, np.zeros(total.shape, bool)
+    t = ds["trials_to_first_check"].values
+    passed = t >= 0
+    upto = np.arange(coll.shape[1])[None, :] < np.where(passed, t, coll.shape[1])[:, None]
+    return total, (coll * upto).sum(axis=1), passed
+
+
+def row(
+    label: dict, ds, goal_speed: float = GOAL_SPEED, goal_collisions: float = GOAL_COLLISIONS
+) -> dict:
     """The statistics of one condition (see the module docstring)."""
     fs = ds["final_speed"]
     fc = ds["final_collisions_per_100m"]
@@ -80,6 +123,7 @@ def row(label: dict, ds) -> dict:
     speed_w = np.nansum((ds["speed"] * ds["steps"]).values[:, last], axis=1)
     out = {
         **label,
+        "label": dict(label),
         "seeds": int(ds.sizes["seed"]),
         "trials": int(n_trials),
         "learned_at_end": _frac(ds["learned_at_end"].values),
@@ -99,10 +143,18 @@ def row(label: dict, ds) -> dict:
             "collisions_per_100m": _q(100.0 * coll / np.maximum(dist, 1.0)),
         },
     }
+    good = useful(ds, goal_speed, goal_collisions)
+    out["goal"] = {"speed": goal_speed, "collisions_per_100m": goal_collisions}
+    out["useful_at_end"] = _frac(good)
+    total, upto, passed = collision_cost(ds)
+    out["collisions_total"] = _q(total)
+    out["collisions_to_first_check"] = _q(upto[passed]) if passed.any() else None
+    out["first_check_passed"] = _frac(passed)
     if "trials_to_lasting_check" in ds:
         t = ds["trials_to_lasting_check"].values
         out["lasting"] = _frac(t >= 0)
         out["trials_to_lasting_check"] = _q(np.where(t >= 0, t, np.nan))
+        out["useful_and_lasting"] = _frac(good & (t >= 0))
     return out
 
 
@@ -125,6 +177,29 @@ def effect(a: tuple[dict, object], b: tuple[dict, object]) -> dict:
         "p_fewer_collisions": [float(fewer.value), float(fewer.low), float(fewer.high)],
         "mann_whitney_p": float(mw.pvalue),
         "seeds_needed_for_learned": need,
+    }
+
+
+def versus(a: tuple[dict, object], ref: tuple[dict, object], **goal) -> dict:
+    """Condition ``a`` against the reference ``ref`` (see the module docstring)."""
+    (la, da), (lr, dr) = a, ref
+
+    def diff(x, y, statistic="mean"):
+        d = difference_ci(x, y, statistic=statistic, seed=BOOT_SEED)
+        return [float(d.value), float(d.low), float(d.high)]
+
+    ta, tr = collision_cost(da)[0], collision_cost(dr)[0]
+    fewer = probability_of_improvement(-ta, -tr, seed=BOOT_SEED)
+    f = lambda ds: ds["learned_at_end"].values.astype(np.float64)  # noqa: E731
+    g = lambda ds: useful(ds, **goal).astype(np.float64)  # noqa: E731
+    return {
+        "a": la,
+        "reference": lr,
+        "learned_difference": diff(f(da), f(dr)),
+        "useful_difference": diff(g(da), g(dr)),
+        "collisions_total_median_difference": diff(ta, tr, "median"),
+        "p_fewer_collisions_total": [float(fewer.value), float(fewer.low), float(fewer.high)],
+        "mann_whitney_p": float(mann_whitney(ta, tr).pvalue),
     }
 
 
@@ -152,12 +227,28 @@ def _med(q, fmt="{:.2f}") -> str:
     return "—" if q is None else (fmt + " [" + fmt + ", " + fmt + "]").format(q[1], q[0], q[2])
 
 
-def markdown(rows: list[dict], effects: list[dict]) -> str:
+def name(label: dict) -> str:
+    """``run: sonar, progress p[, init][, other grid values]`` (``label``: a condition's label
+    or its row)."""
+    label = label.get("label", label)
+    out = f"{label['run']}: {label['sonar']}, progress {label['progress']:g}"
+    if label.get("init", "eq16") != "eq16":
+        out += f", {label['init']}"
+    rest = [
+        f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}"
+        for k, v in label.items()
+        if k not in ("run", "sonar", "progress", "init")
+    ]
+    return ", ".join([out, *rest])
+
+
+def markdown(rows: list[dict], effects: list[dict], versus_rows: list[dict] = ()) -> str:
     head = [
         "condition",
         "seeds × trials",
         "learned at end (mean action)",
         "sampled actions",
+        "useful at end",
         "lasting check; trials to it (q25/median/q75)",
         "speed m/s, median [IQR]",
         "collisions / 100 m, median [IQR]",
@@ -169,7 +260,6 @@ def markdown(rows: list[dict], effects: list[dict]) -> str:
     ]
     body = []
     for r in rows:
-        name = f"{r['run']}: {r['sonar']}, progress {r['progress']:g}"
         if "lasting" in r:
             q = r["trials_to_lasting_check"]
             tq = "—" if q is None else "/".join(f"{x:.0f}" for x in q)
@@ -180,10 +270,11 @@ def markdown(rows: list[dict], effects: list[dict]) -> str:
         t = r["train_last10"]
         body.append(
             [
-                name,
+                name(r),
                 f"{r['seeds']} × {r['trials']}",
                 _pct(r["learned_at_end"]),
                 _pct(r["learned_sampled"]),
+                _pct(r["useful_at_end"]),
                 lasting,
                 _med(r["speed"]),
                 _med(r["collisions_per_100m"], "{:.1f}"),
@@ -195,6 +286,59 @@ def markdown(rows: list[dict], effects: list[dict]) -> str:
             ]
         )
     text = markdown_table(head, body)
+    g = rows[0]["goal"] if rows else {"speed": GOAL_SPEED, "collisions_per_100m": GOAL_COLLISIONS}
+    text += (
+        f"\n\n*Useful*: mean action, test world, >= {g['speed']:g} m/s and <= "
+        f"{g['collisions_per_100m']:g} collisions per 100 m on the final evaluation."
+    )
+    cost = []
+    for r in rows:
+        f = r["first_check_passed"]
+        cost.append(
+            [
+                name(r),
+                _med(r["collisions_total"], "{:.0f}"),
+                _med(r["collisions_to_first_check"], "{:.0f}"),
+                f"{f['k']} of {f['n']}",
+                _pct(r["useful_and_lasting"]) if "useful_and_lasting" in r else "—",
+            ]
+        )
+    text += "\n\n" + markdown_table(
+        [
+            "condition",
+            "training collisions, whole run: median [IQR]",
+            "until the first passing check (seeds that passed one)",
+            "seeds that passed a check",
+            "useful at end and lasting",
+        ],
+        cost,
+    )
+    if versus_rows:
+        lines = []
+        for v in versus_rows:
+            ld, ud = v["learned_difference"], v["useful_difference"]
+            cd, p = v["collisions_total_median_difference"], v["p_fewer_collisions_total"]
+            lines.append(
+                [
+                    f"{name(v['a'])} vs {name(v['reference'])}",
+                    f"{100 * ld[0]:+.0f} points [{100 * ld[1]:+.0f}, {100 * ld[2]:+.0f}]",
+                    f"{100 * ud[0]:+.0f} points [{100 * ud[1]:+.0f}, {100 * ud[2]:+.0f}]",
+                    f"{cd[0]:+.0f} [{cd[1]:+.0f}, {cd[2]:+.0f}]",
+                    f"{p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}]",
+                    f"{v['mann_whitney_p']:.2g}",
+                ]
+            )
+        text += "\n\n" + markdown_table(
+            [
+                "condition vs reference",
+                "learned at end: difference (95 % bootstrap)",
+                "useful at end: difference",
+                "training collisions: median difference",
+                "P(fewer training collisions)",
+                "Mann-Whitney p",
+            ],
+            lines,
+        )
     if effects:
         lines = []
         for e in effects:
@@ -223,9 +367,33 @@ def markdown(rows: list[dict], effects: list[dict]) -> str:
     return text
 
 
-def report(paths: list[Path]) -> tuple[str, dict]:
-    """The Markdown report and its JSON record for the runs and sweeps in ``paths``."""
+def report(
+    paths: list[Path],
+    versus_path: Path | None = None,
+    goal_speed: float = GOAL_SPEED,
+    goal_collisions: float = GOAL_COLLISIONS,
+) -> tuple[str, dict]:
+    """The Markdown report and its JSON record for the runs and sweeps in ``paths``;
+    ``versus_path``: a run (one condition) every other condition is compared with."""
+    goal = dict(goal_speed=goal_speed, goal_collisions=goal_collisions)
     conds = [c for p in paths for c in conditions(Path(p))]
-    rows = [row(label, ds) for label, ds in conds]
+    ref = None
+    if versus_path is not None:
+        ref_conds = conditions(Path(versus_path))
+        if len(ref_conds) != 1:
+            raise ConfigError(
+                f"versus = {str(versus_path)!r} holds {len(ref_conds)} conditions: the "
+                "reference must be one run (a sweep of one grid point or a plain run)"
+            )
+        ref = ref_conds[0]
+        if all(Path(p).resolve() != Path(versus_path).resolve() for p in paths):
+            conds = [ref, *conds]
+    rows = [row(label, ds, **goal) for label, ds in conds]
     effects = [effect(a, b) for a, b in pairs(conds)]
-    return markdown(rows, effects), {"conditions": rows, "realistic_vs_ideal": effects}
+    vs = (
+        []
+        if ref is None
+        else [versus(c, ref, **goal) for c in conds if c is not ref and c[0] != ref[0]]
+    )
+    record = {"conditions": rows, "realistic_vs_ideal": effects, "versus": vs}
+    return markdown(rows, effects, vs), record
