@@ -7,6 +7,8 @@ reinforcement + trial records), JAX against a plain NumPy loop for one seed. Pri
     python -m experiments.bench_train --profile                # + where a step's time goes
     python -m experiments.bench_train --seeds 1024 --lateral lists --max-degree 16 --ab
                                       # dense against neighbour lists, alternating chunks
+    python -m experiments.bench_train --seeds 1024 --steps 500 --repeats 6 --cull-slots 17 --ab
+                                      # the full wall cast against per-robot culling
 
 What is timed, and what each number of the JSON means: :mod:`experiments.avoidance.bench` (the
 training step at each seed count, compilations, state size, the NumPy comparison, end to end)
@@ -93,11 +95,19 @@ def parse_args(argv):
         help="neighbour slots per unit with --lateral lists (--set controller.max_degree=...)",
     )
     ap.add_argument(
+        "--cull-slots",
+        type=int,
+        default=None,
+        help="per-robot wall culling: cast against the K nearest wall segments "
+        "(--set run.cull_slots=K; the same results; K must hold every segment within the safe "
+        "radius in both worlds: >= 17 for the built-in ones)",
+    )
+    ap.add_argument(
         "--ab",
         action="store_true",
-        help="A/B instead of the table: the configuration without --lateral/--max-degree (A) "
-        "against it with them (B), chunks timed in alternation in this process, --repeats "
-        "pairs per seed count (one device, no NumPy reference)",
+        help="A/B instead of the table: the configuration without --lateral/--max-degree/"
+        "--cull-slots (A) against it with them (B), chunks timed in alternation in this "
+        "process, --repeats pairs per seed count (one device, no NumPy reference)",
     )
     ap.add_argument(
         "--end-to-end",
@@ -149,13 +159,20 @@ def parse_args(argv):
         bad = [n for n in args.seed_list if n % args.devices]
         if bad:
             ap.error(f"--seeds {bad} are not multiples of --devices = {args.devices}")
+    # the B side of --ab (and extra --set values otherwise)
     args.lateral_sets = [
-        f"controller.{k}={v}"
-        for k, v in (("lateral", args.lateral), ("max_degree", args.max_degree))
+        f"{k}={v}"
+        for k, v in (
+            ("controller.lateral", args.lateral),
+            ("controller.max_degree", args.max_degree),
+            ("run.cull_slots", args.cull_slots),
+        )
         if v is not None
     ]
     if args.ab and not args.lateral_sets:
-        ap.error("--ab compares against --lateral/--max-degree: give at least one of them")
+        ap.error(
+            "--ab compares against --lateral/--max-degree/--cull-slots: give at least one of them"
+        )
     if args.ab and args.devices > 1:
         ap.error("--ab runs on one device: leave out --devices")
     for name in ("steps", "repeats", "profile_batch", "profile_steps", "profile_warmup"):

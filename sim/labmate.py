@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import geometry as g
+from .culling import step_params
 from .params import SimConfig, SimParams, make_params
 from .reward import paper_reward
 from .worlds import World
@@ -401,10 +402,11 @@ class LabmateEnv:
         collision, 2 after a time-out."""
         k_noise, k_orient = jax.random.split(key)
         action = jnp.asarray(action, jnp.float32)
-        pose, vel, bumped, dist = drive(
-            state.pose, state.vel, action, params, self.config.n_substeps
-        )
-        true = sonar_distances(pose, params)
+        # the walls this step can reach (config.cull_slots; the full world when off): exact
+        # for the drive and the sensing of this step, see sim.culling
+        near = step_params(state.pose, params, self.config)
+        pose, vel, bumped, dist = drive(state.pose, state.vel, action, near, self.config.n_substeps)
+        true = sonar_distances(pose, near)
         readings = sonar_readings(k_noise, true, params)
         # [decision] the trigger uses the noise-free distance, so noise cannot end a trial
         triggered = jnp.any(params.trigger_mask & (true < params.trigger_dist))

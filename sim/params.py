@@ -44,6 +44,10 @@ class SimConfig:
     orient_in_step: bool = True
     # rows per compacted orientation pass in `batch_step` (None: max(4, batch // 32))
     orient_pass_size: int | None = None
+    # per-robot wall culling (sim.culling): each step casts against the cull_slots segments
+    # nearest to the robot, with the results of the full cast (make_params raises if the
+    # world needs more); 0 = off (the default: not faster in the shipped worlds)
+    cull_slots: int = 0
 
     def __post_init__(self):
         check_int("SimConfig.n_sonars", self.n_sonars, lo=1, hi=64)
@@ -64,6 +68,7 @@ class SimConfig:
         check_int("SimConfig.orient_arc_samples", self.orient_arc_samples, lo=2, hi=1000)
         if self.orient_pass_size is not None:
             check_int("SimConfig.orient_pass_size", self.orient_pass_size, lo=1)
+        check_int("SimConfig.cull_slots", self.cull_slots, lo=0, hi=100_000)
 
 
 # [decision] sonar layout (Fig. 4 is not in our copy): sensors 0-3 on the front edge at +30,
@@ -261,3 +266,7 @@ def validate_params(p: SimParams, config: SimConfig) -> None:
             f"{float(np.max(step)):.3f} m per sub-step, must be <= {float(np.min(thin)):.3f} m "
             "(raise n_substeps or lower v_max/omega_max)"
         )
+    if config.cull_slots:
+        from .culling import check_cull_slots
+
+        check_cull_slots(p, config)

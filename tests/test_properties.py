@@ -397,8 +397,11 @@ def _config_ranges():
     out["controller.lateral"] = ("choice", ["dense", "lists"])
     # keys valid only together with others (tested where they are defined): early stopping
     # needs evaluation.check_episodes (tests/test_early_stop.py), controller.init's choices
-    # need a rules file or pretrain_units <= n_max (tests/test_prior_knowledge.py)
+    # need a rules file or pretrain_units <= n_max (tests/test_prior_knowledge.py); wall
+    # culling's slots must hold the segments near a robot in both worlds, which the sonar
+    # range and the footprint set (tests/test_wall_culling.py)
     del out["criterion.early_stop"]
+    del out["run.cull_slots"]
     return out
 
 
@@ -408,7 +411,7 @@ SECTION_OWNER = {"reinforce": "ReinforceParams", "dcs": "DCSParams", "sim": "Sim
 
 def test_config_ranges_cover_every_key():
     keys = {f"{s}.{k}" for s, d in A.DEFAULTS.items() for k in d}
-    dependent = {"criterion.early_stop", "controller.init", "controller.rules"}
+    dependent = {"criterion.early_stop", "controller.init", "controller.rules", "run.cull_slots"}
     assert keys - set(CONFIG_RANGES) == {"run.world", "run.test_world"} | dependent  # see above
 
 

@@ -40,9 +40,10 @@ def load_worlds(cfg: dict):
     return sim.fit_world(train), sim.fit_world(test)
 
 
-def sim_config(max_segments: int) -> sim.SimConfig:
-    """The simulator's static configuration of the experiment."""
-    return sim.SimConfig(max_segments=max_segments)
+def sim_config(max_segments: int, cull_slots: int = 0) -> sim.SimConfig:
+    """The simulator's static configuration of the experiment (``cull_slots``:
+    ``run.cull_slots``, per-robot wall culling, :mod:`sim.culling`)."""
+    return sim.SimConfig(max_segments=max_segments, cull_slots=cull_slots)
 
 
 def controller(
@@ -72,10 +73,19 @@ def build_params(cfg: dict, check_only: bool = False):
     s["reward_collision"] = cfg["reward"]["collision"]
     s["reward_progress"] = cfg["reward"]["progress"]
     train, test = load_worlds(cfg)
-    sim_train, sim_test = (
-        sim.make_params(w, sonar=cfg["sim"]["sonar"], config=sim_config(w.max_segments), **s)
-        for w in (train, test)
-    )
+    cull = cfg["run"]["cull_slots"]
+
+    def make(w, which):
+        try:
+            return sim.make_params(
+                w, sonar=cfg["sim"]["sonar"], config=sim_config(w.max_segments, cull), **s
+            )
+        except ConfigError as e:  # the world-dependent bound of sim.culling
+            if "SimConfig.cull_slots" not in str(e):
+                raise
+            raise ConfigError(f"run.cull_slots ({which} world): {e}") from None
+
+    sim_train, sim_test = make(train, "training"), make(test, "test")
     c = cfg["controller"]
     rules = prior_rules(cfg) if c["init"] == "rules" else None  # validated here, before jit
     if check_only:
@@ -114,7 +124,8 @@ def initial_network(cfg: dict, sim_train, agent_params, rules: RuleBase | None =
     first units) or ``"pretrained"`` (:func:`experiments.avoidance.pretrain.pretrained_network`
     in the training world), on the host."""
     c = cfg["controller"]
-    sc = sim_config(sim_train.world.max_segments)  # the slots of the (fitted) training world
+    # the slots of the (fitted) training world
+    sc = sim_config(sim_train.world.max_segments, cfg["run"]["cull_slots"])
     ctl = controller(c["n_max"], c["kohonen"], sc, c["lateral"], c["max_degree"])
     if c["init"] == "rules":
         return (rules or prior_rules(cfg)).network(ctl.config)

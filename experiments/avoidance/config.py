@@ -309,6 +309,19 @@ _KEYS: list[Key] = [
     Key("run", "world", None, True, "path", optional=True, help="training world JSON"),
     Key("run", "test_world", None, True, "path", optional=True, help="test world JSON"),
     Key("run", "max_segments", 64, True, "int", (4, 100_000), help="wall capacity of a world"),
+    # [decision] off by default: the same results, but not faster in the shipped worlds
+    # (sim.culling)
+    Key(
+        "run",
+        "cull_slots",
+        0,
+        True,
+        "int",
+        (0, 100_000),
+        help="per-robot wall culling (SimConfig.cull_slots): each step casts against the K "
+        "nearest wall segments, with the full cast's results (sim.culling); >= 17 for the "
+        "built-in worlds; 0 = off",
+    ),
 ]
 
 SCHEMA: dict[str, dict[str, Key]] = {}
@@ -523,6 +536,7 @@ class Static:
     n_max: int
     kohonen: str
     max_segments: int
+    cull_slots: int = 0  # per-robot wall culling (run.cull_slots, SimConfig.cull_slots)
     check_episodes: int = 0  # > 0: the carry holds a per-run "frozen" flag (early stopping)
     lateral: str = "dense"  # the controller's lateral storage (controller.lateral)
     max_degree: int = 16  # K of controller.lateral = "lists"
@@ -547,5 +561,6 @@ def static_of(cfg: dict) -> Static:
         lateral=c["lateral"],
         max_degree=c["max_degree"],
         max_segments=r["max_segments"],
+        cull_slots=r["cull_slots"],
         check_episodes=cfg["evaluation"]["check_episodes"],
     )

@@ -87,7 +87,7 @@ class Program:
     def __init__(self, st: Static):
         self.st = st
         self.p_ax = 0 if st.batched else None  # vmap axis of the traced parameters
-        self.env = sim.LabmateEnv(sim_config(st.max_segments))
+        self.env = sim.LabmateEnv(sim_config(st.max_segments, st.cull_slots))
         self.ctl = controller(st.n_max, st.kohonen, self.env.config, st.lateral, st.max_degree)
         self._chunks: dict = {}
         self._eval_jit = None
