@@ -28,10 +28,14 @@ dcs-demo: $(VENV)/.installed
 	$(BIN)/python -m experiments.dcs_demo --out runs/dcs-demo --overwrite
 
 # A larger stack for XLA's compiler (a deep compile once segfaulted on the default 8 MB).
+# Two pytest workers (pytest-xdist), each test file on one worker so that its module
+# fixtures are built once: most tests are bound by XLA's single-threaded compiler, so two
+# workers use both cores of the CI machine (TEST_WORKERS=0: one process).
+TEST_WORKERS ?= 2
 test: $(VENV)/.installed-test
 	$(BIN)/python -m ruff check .
 	ulimit -s unlimited 2>/dev/null || ulimit -s 65536 2>/dev/null || true; \
-	$(BIN)/python -m pytest -q --durations=15
+	$(BIN)/python -m pytest -q --durations=15 -n $(TEST_WORKERS) --dist loadfile
 
 lint: $(VENV)/.installed-test
 	$(BIN)/python -m ruff check .
