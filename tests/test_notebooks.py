@@ -14,6 +14,7 @@ EXPECT = {
     "seed_variance.ipynb": ["learned (final)", "difference realistic - ideal", "Welch"],
     "lr_sweep.ipynb": ["p Holm", "best on the tuning seeds", "fresh seeds, best"],
     "rules.ipynb": ["rules. IF the eight sonar readings", "rules, mean sigma_v"],
+    "prior_knowledge.ipynb": ["training collisions: whole run", "improves on the prior"],
 }
 
 
