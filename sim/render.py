@@ -8,18 +8,19 @@ from __future__ import annotations
 import argparse
 import math
 
-import matplotlib
+import jax
+import jax.numpy as jnp
+import matplotlib.pyplot as plt
+import matplotlib.transforms
+import numpy as np
+from matplotlib.patches import Circle, FancyBboxPatch, Wedge
 
-matplotlib.use("Agg")
+from .labmate import LabmateEnv, SimParams, SimState, sonar_distances
+from .worlds import World, segments_of, test_world, training_world
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Circle, FancyBboxPatch, Wedge  # noqa: E402
-
-from .labmate import LabmateEnv, SimParams, SimState, sonar_distances  # noqa: E402
-from .worlds import World, segments_of, test_world, training_world  # noqa: E402
+# [decision] no matplotlib.use() at import: the wanderer (wander_policy) is imported by the
+# experiment's evaluation and pre-training, and forcing Agg here switched a notebook's inline
+# backend off (its figures vanished); the command line below picks Agg itself
 
 
 def plot_world(ax, world: World, *, color="k", lw=2.0, title=None):
@@ -148,6 +149,7 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=600)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
+    plt.switch_backend("Agg")
     print(render_worlds(args.out, args.steps, args.seed))
 
 
