@@ -48,22 +48,23 @@ sizes). With the parameters baked into the program as constants, other fusions g
 differences too. The candidates themselves are exact: the segment that attains every
 minimum below ``x_max`` is always among them.
 
-**[decision] Too many segments near the robot: a configuration error, not a fallback.**
-Under ``vmap`` a per-robot fallback to the full cast (``lax.cond`` on a batched predicate)
-runs both branches for every robot, which would cost more than never culling. Instead
+**[decision] Too many segments near the robot: a configuration error, not a fallback.** Under
+``vmap`` a per-robot fallback to the full cast (``lax.cond`` on a batched predicate) runs both
+branches for every robot, which would cost more than never culling. Instead
 :func:`sim.make_params` (:func:`check_cull_slots`) computes, for the world and parameters it
 validates, a conservative static bound on the number of valid segments within ``R`` of *any*
 point of the plane (:func:`max_segments_within`: a grid over the world's bounding box grown by
 ``R``, each cell counting the segments within ``R`` plus half its diagonal of its centre) and
-raises :class:`ConfigError` naming ``SimConfig.cull_slots`` and the allowed values when ``K``
-is smaller. The bound covers every pose, also poses in contact or inside obstacles, so the
-guarantee does not depend on where the robots drive. It assumes what the simulator itself
-maintains: parameters as validated (a world or ``x_max`` swapped into the parameters after
-:func:`sim.make_params` is not re-checked) and velocities within the limits (every state the
-simulator produces). ``K >=`` the world's slots casts against all of them (culling off for
-that world), so one ``K`` can serve a small and a large world. With the default robot and
-sonar, ``R`` = 2.54 m and the shipped worlds need ``K >= 11`` (training, 22 segments in 24
-slots) and ``K >= 17`` (test, 33 in 40), so the experiment needs ``run.cull_slots >= 17``.
+raises :class:`CullSlotsError` (a :class:`ConfigError`) naming ``SimConfig.cull_slots`` and the
+allowed values when ``K`` is smaller. The bound covers every pose, also poses in contact or
+inside obstacles, so the guarantee does not depend on where the robots drive. It assumes what
+the simulator itself maintains: parameters as validated (a world or ``x_max`` swapped into the
+parameters after :func:`sim.make_params` is not re-checked) and velocities within the limits
+(every state the simulator produces). ``K >=`` the world's slots casts against all of them
+(culling off for that world), so one ``K`` can serve a small and a large world. With the
+default robot and sonar, ``R`` = 2.54 m and the shipped worlds need ``K >= 11`` (training, 22
+segments in 24 slots) and ``K >= 17`` (test, 33 in 40), so the experiment needs
+``run.cull_slots >= 17``.
 
 **Speed: off by default** (``cull_slots = 0``). Measured on the 2-core development CPU with two
 other jobs running, A/B in one process, chunks alternating: the training step at 1,024 seeds
@@ -91,7 +92,7 @@ import numpy as np
 from dcsjax.validation import ConfigError
 
 from . import geometry as g
-from .worlds import World
+from .worlds import World, np_point_segment_distance
 
 # [decision] the rounding margin of the ranking distances (m), plus a part relative to the
 # largest coordinate: float32 point-segment distances are off by a few ulps of the
@@ -151,15 +152,6 @@ def safe_radius(params, max_coord: float = 0.0) -> float:
     return reach + travel + MARGIN_ABS + MARGIN_REL * max_coord
 
 
-def _point_segment_np(px, py, seg):
-    """Float64 distances ``[P, S]`` from points to segments ``seg [S, 2, 2]``."""
-    ax, ay, bx, by = seg[:, 0, 0], seg[:, 0, 1], seg[:, 1, 0], seg[:, 1, 1]
-    abx, aby = bx - ax, by - ay
-    apx, apy = px[:, None] - ax, py[:, None] - ay
-    t = np.clip((apx * abx + apy * aby) / np.maximum(abx * abx + aby * aby, 1e-300), 0.0, 1.0)
-    return np.hypot(apx - t * abx, apy - t * aby)
-
-
 def max_segments_within(world: World, radius: float) -> int:
     """An upper bound on the number of valid segments of ``world`` (one world or a stack:
     the largest over them) within ``radius`` of any point of the plane.
@@ -187,7 +179,8 @@ def max_segments_within(world: World, radius: float) -> int:
         ys = lo[1] + cell * (np.arange(max(ny, 1)) + 0.5)
         reach = radius + cell * math.sqrt(0.5)
         for y in ys:  # one row of cells at a time (bounded memory)
-            d = _point_segment_np(xs, np.full_like(xs, y), seg)
+            centres = np.stack([xs, np.full_like(xs, y)], -1)[:, None]  # [P, 1, 2]
+            d = np_point_segment_distance(centres, seg[None, :, 0], seg[None, :, 1])  # [P, S]
             best = max(best, int(np.max(np.sum(d <= reach, axis=1))))
     return best
 
@@ -202,8 +195,14 @@ def required_slots(params) -> tuple[int, float]:
     return max_segments_within(params.world, r), r
 
 
+class CullSlotsError(ConfigError):
+    """``SimConfig.cull_slots`` too small for exact culling in a world (a :class:`ConfigError`
+    that callers naming the setting otherwise, such as the experiment's ``run.cull_slots``,
+    can catch by type)."""
+
+
 def check_cull_slots(params, config) -> None:
-    """Raise :class:`ConfigError` when ``config.cull_slots`` is on (``> 0``) and smaller
+    """Raise :class:`CullSlotsError` when ``config.cull_slots`` is on (``> 0``) and smaller
     than the world's slots, but too small for exact culling in ``params``' world."""
     k = config.cull_slots
     slots = params.world.walls.shape[-3]
@@ -211,7 +210,7 @@ def check_cull_slots(params, config) -> None:
         return
     need, r = required_slots(params)
     if k < need:
-        raise ConfigError(
+        raise CullSlotsError(
             f"SimConfig.cull_slots = {k} is too small for this world: up to {need} valid wall "
             f"segments lie within the safe radius {r:.3f} m of a robot (sonar reach x_max + "
             f"mount offset, plus one step's travel), so the {k} nearest can miss one; allowed: "

@@ -203,7 +203,7 @@ def test_static_bound_holds_at_sampled_points():
         need, r = culling.required_slots(p)
         seg = sim.worlds.segments_of(w).astype(np.float64)
         pts = rng.uniform(-r, 10 + r, (20_000, 2))
-        d = culling._point_segment_np(pts[:, 0], pts[:, 1], seg)
+        d = sim.worlds.np_point_segment_distance(pts[:, None], seg[None, :, 0], seg[None, :, 1])
         counts = np.sum(d <= r, axis=1)
         assert counts.max() <= need <= len(seg)
         assert need <= counts.max() + 4  # and not loose by much (cells of 0.1 m)

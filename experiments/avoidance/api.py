@@ -182,33 +182,30 @@ def evaluate_initial(config: dict | str | Path | None = None, **settings):
     rule, a rules file or the pre-trained network: ``controller.init``). With the same
     ``run.root_seed`` and seeds, each seed's episodes use the keys its trained controller is
     evaluated with, so ``evaluate_initial(cfg)`` vs ``train(cfg)`` says whether learning
-    improved on the prior or forgot it. Returns an :class:`xarray.Dataset` over ``(seed,
-    condition)`` of ``final_speed``, ``final_collisions_per_100m`` (with ``_ci``) and
-    ``final_meets``, named as in the results.
+    improved on the prior or forgot it. Returns an :class:`xarray.Dataset` of the final
+    evaluation's variables of the results (``final_speed``, ``final_collisions_per_100m`` and
+    their ``_ci``, ``final_meets``, ``final_episode_*``, ``learned_at_end``; dims ``seed,
+    condition[, episode | bound]``) and their summary (``attrs["summary"]``).
     """
     import xarray as xr
 
-    from experiments.avoidance.evaluation import CONDITIONS, metrics, run_final_evaluation
+    from experiments.avoidance.evaluation import run_final_evaluation
+    from experiments.avoidance.summary import FINAL_COORDS, final_arrays
 
     cfg = make_config(config, **settings)
     job = driver.single_job(cfg, None, n_devices=1)
     prog = get_program(job.st)
     carry = prog.init(job.skeys, job.params)
     totals = run_final_evaluation(prog, carry["agent"], job.params, job.skeys, cfg)
-    totals = jax.tree.map(np.asarray, totals)
-    m = metrics(totals, job.params["sim_test"].dt, job.params["criterion"])
-    names = list(CONDITIONS)
-    data = {
-        f"final_{k}": (
-            ("seed", "condition", "bound") if k.endswith("_ci") else ("seed", "condition"),
-            v,
-        )
-        for k, v in m.items()
-    }
+    # the results' own variables of the final evaluation (final_*, learned_at_end)
+    arrays, dims, summary = {}, {}, {}
+    run = {"final": jax.tree.map(np.asarray, totals), "params": job.params}
+    final_arrays(run, cfg, arrays, dims, summary)
+    coords = {c: arrays.pop(c) for c in FINAL_COORDS}
     return xr.Dataset(
-        data,
-        coords={"seed": np.arange(job.n_real), "condition": names, "bound": ["lo", "hi"]},
-        attrs={"config": json.dumps(cfg)},
+        {k: (dims[k], v) for k, v in arrays.items()},
+        coords={"seed": np.arange(job.n_real), **coords},
+        attrs={"config": json.dumps(cfg), "summary": json.dumps(summary)},
     )
 
 

@@ -21,6 +21,7 @@ from dcsjax.network import DCSParams
 from dcsjax.reinforce import ReinforceDCS, ReinforceParams
 from dcsjax.validation import ConfigError
 from experiments.avoidance.rules import RuleBase, load_rules
+from sim.culling import CullSlotsError
 
 PRIOR_KEYS = ("v0", "sigma_v0", "sigma_w0")
 
@@ -80,9 +81,7 @@ def build_params(cfg: dict, check_only: bool = False):
             return sim.make_params(
                 w, sonar=cfg["sim"]["sonar"], config=sim_config(w.max_segments, cull), **s
             )
-        except ConfigError as e:  # the world-dependent bound of sim.culling
-            if "SimConfig.cull_slots" not in str(e):
-                raise
+        except CullSlotsError as e:  # the world-dependent bound of sim.culling
             raise ConfigError(f"run.cull_slots ({which} world): {e}") from None
 
     sim_train, sim_test = make(train, "training"), make(test, "test")

@@ -76,6 +76,11 @@ def conditions(path: Path) -> list[tuple[dict, object]]:
     return out
 
 
+def _est(e) -> list[float]:
+    """``[value, low, high]`` of a :class:`dcsjax.stats` estimate with its interval."""
+    return [float(e.value), float(e.low), float(e.high)]
+
+
 def _frac(x: np.ndarray) -> dict:
     x = np.asarray(x, bool)
     lo, hi = wilson_interval(int(x.sum()), x.size)
@@ -173,8 +178,8 @@ def effect(a: tuple[dict, object], b: tuple[dict, object]) -> dict:
     return {
         "a": la,
         "b": lb,
-        "learned_difference": [float(diff.value), float(diff.low), float(diff.high)],
-        "p_fewer_collisions": [float(fewer.value), float(fewer.low), float(fewer.high)],
+        "learned_difference": _est(diff),
+        "p_fewer_collisions": _est(fewer),
         "mann_whitney_p": float(mw.pvalue),
         "seeds_needed_for_learned": need,
     }
@@ -185,8 +190,7 @@ def versus(a: tuple[dict, object], ref: tuple[dict, object], **goal) -> dict:
     (la, da), (lr, dr) = a, ref
 
     def diff(x, y, statistic="mean"):
-        d = difference_ci(x, y, statistic=statistic, seed=BOOT_SEED)
-        return [float(d.value), float(d.low), float(d.high)]
+        return _est(difference_ci(x, y, statistic=statistic, seed=BOOT_SEED))
 
     ta, tr = collision_cost(da)[0], collision_cost(dr)[0]
     fewer = probability_of_improvement(-ta, -tr, seed=BOOT_SEED)
@@ -198,7 +202,7 @@ def versus(a: tuple[dict, object], ref: tuple[dict, object], **goal) -> dict:
         "learned_difference": diff(f(da), f(dr)),
         "useful_difference": diff(g(da), g(dr)),
         "collisions_total_median_difference": diff(ta, tr, "median"),
-        "p_fewer_collisions_total": [float(fewer.value), float(fewer.low), float(fewer.high)],
+        "p_fewer_collisions_total": _est(fewer),
         "mann_whitney_p": float(mann_whitney(ta, tr).pvalue),
     }
 
@@ -221,6 +225,16 @@ def _pct(f: dict) -> str:
     lo, hi = f["wilson95"]
     nd = 1 if 0 < f["fraction"] < 0.1 or 0 < hi < 0.1 else 0
     return f"{100 * f['fraction']:.{nd}f} % [{100 * lo:.{nd}f}, {100 * hi:.{nd}f}]"
+
+
+def _points(d) -> str:
+    """A difference of fractions ``[value, low, high]`` in percentage points."""
+    return f"{100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}]"
+
+
+def _interval(e, fmt="{:.2f}") -> str:
+    """``value [low, high]`` of ``[value, low, high]``."""
+    return (fmt + " [" + fmt + ", " + fmt + "]").format(*e)
 
 
 def _med(q, fmt="{:.2f}") -> str:
@@ -316,15 +330,13 @@ def markdown(rows: list[dict], effects: list[dict], versus_rows: list[dict] = ()
     if versus_rows:
         lines = []
         for v in versus_rows:
-            ld, ud = v["learned_difference"], v["useful_difference"]
-            cd, p = v["collisions_total_median_difference"], v["p_fewer_collisions_total"]
             lines.append(
                 [
                     f"{name(v['a'])} vs {name(v['reference'])}",
-                    f"{100 * ld[0]:+.0f} points [{100 * ld[1]:+.0f}, {100 * ld[2]:+.0f}]",
-                    f"{100 * ud[0]:+.0f} points [{100 * ud[1]:+.0f}, {100 * ud[2]:+.0f}]",
-                    f"{cd[0]:+.0f} [{cd[1]:+.0f}, {cd[2]:+.0f}]",
-                    f"{p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}]",
+                    _points(v["learned_difference"]),
+                    _points(v["useful_difference"]),
+                    _interval(v["collisions_total_median_difference"], "{:+.0f}"),
+                    _interval(v["p_fewer_collisions_total"]),
                     f"{v['mann_whitney_p']:.2g}",
                 ]
             )
@@ -342,12 +354,11 @@ def markdown(rows: list[dict], effects: list[dict], versus_rows: list[dict] = ()
     if effects:
         lines = []
         for e in effects:
-            d, p = e["learned_difference"], e["p_fewer_collisions"]
             lines.append(
                 [
                     f"{e['a']['run']} vs {e['b']['run']}, progress {e['a']['progress']:g}",
-                    f"{100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}]",
-                    f"{p[0]:.2f} [{p[1]:.2f}, {p[2]:.2f}]",
+                    _points(e["learned_difference"]),
+                    _interval(e["p_fewer_collisions"]),
                     f"{e['mann_whitney_p']:.2g}",
                     "—"
                     if e["seeds_needed_for_learned"] is None
@@ -390,10 +401,6 @@ def report(
             conds = [ref, *conds]
     rows = [row(label, ds, **goal) for label, ds in conds]
     effects = [effect(a, b) for a, b in pairs(conds)]
-    vs = (
-        []
-        if ref is None
-        else [versus(c, ref, **goal) for c in conds if c is not ref and c[0] != ref[0]]
-    )
+    vs = [] if ref is None else [versus(c, ref, **goal) for c in conds if c[0] != ref[0]]
     record = {"conditions": rows, "realistic_vs_ideal": effects, "versus": vs}
     return markdown(rows, effects, vs), record

@@ -53,7 +53,7 @@ VAR_ATTRS = {
 FINAL_COORDS = ("condition", "episode", "bound")
 
 
-def _final_arrays(run: dict, cfg: dict, arrays: dict, dims: dict, summary: dict) -> None:
+def final_arrays(run: dict, cfg: dict, arrays: dict, dims: dict, summary: dict) -> None:
     """The final evaluation's variables (dims ``seed, condition[, episode | bound]``) and its
     summary: per condition the fraction meeting the criterion with its Wilson interval and the
     medians over seeds; the headline ``fraction_learned_at_end``."""
@@ -236,7 +236,7 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
     if any("check" in e for e in evals):
         _check_arrays(c, evals, at, keep, arrays, dims, summary)
     if "final" in run:
-        _final_arrays(run, cfg, arrays, dims, summary)
+        final_arrays(run, cfg, arrays, dims, summary)
     crit = cfg["criterion"]
     attrs = {
         "criterion": (
