@@ -1,6 +1,8 @@
 """The settling report (experiments.avoidance.report) against hand computations on small
 made-up datasets."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import xarray as xr
@@ -125,3 +127,20 @@ def test_a_condition_against_a_reference():
     text = RP.markdown([RP.row(*ref)], [], [v])
     assert "rules: realistic, progress 20 vs scratch: realistic, progress 20" in text
     assert "+50 points" in text
+
+
+def test_the_report_compares_only_runs_of_the_references_size(tmp_path, monkeypatch):
+    label = {"sonar": "realistic", "progress": 20.0}
+    runs = {
+        "scratch": _dataset([0, 0, 1, 0], [9, 9, 1, 9]),
+        "rules": _dataset([1, 1, 1, 0], [1, 1, 1, 9]),
+        "longer": _dataset([1, 1, 1, 0], [1, 1, 1, 9], trials=20),  # other trials
+    }
+    monkeypatch.setattr(
+        RP, "conditions", lambda p: [({"run": Path(p).name, **label}, runs[Path(p).name])]
+    )
+    _, record = RP.report(
+        [tmp_path / "rules", tmp_path / "longer"], versus_path=tmp_path / "scratch"
+    )
+    assert [v["a"]["run"] for v in record["versus"]] == ["rules"]
+    assert [r["run"] for r in record["conditions"]] == ["scratch", "rules", "longer"]

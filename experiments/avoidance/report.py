@@ -21,10 +21,10 @@ whole run, and until its first passing check (seeds that never passed one are co
 whole run and reported as censored).
 
 **Against a reference condition** (``versus``, e.g. learning from scratch vs starting from
-prior knowledge, same seeds): the differences of the learned-at-end and useful fractions with
-bootstrap intervals, the median difference of the whole run's collisions with its interval,
-the probability that a seed of the condition pays fewer collisions than one of the reference,
-and a Mann-Whitney test.
+prior knowledge; only conditions with the reference's seeds and trials): the differences of the
+learned-at-end and useful fractions with bootstrap intervals, the median difference of the
+whole run's collisions with its interval, the probability that a seed of the condition pays
+fewer collisions than one of the reference, and a Mann-Whitney test.
 
 Realistic vs idealized, for conditions that differ only in the sonar (same seeds, trials and
 other grid values): the difference of the learned-at-end fractions with a bootstrap interval,
@@ -401,6 +401,13 @@ def report(
             conds = [ref, *conds]
     rows = [row(label, ds, **goal) for label, ds in conds]
     effects = [effect(a, b) for a, b in pairs(conds)]
-    vs = [] if ref is None else [versus(c, ref, **goal) for c in conds if c[0] != ref[0]]
+    vs = []
+    if ref is not None:
+        size = lambda ds: (ds.sizes["seed"], ds.sizes["trial"])  # noqa: E731
+        # [decision] only conditions with the reference's seeds and trials are compared: a
+        # longer run pays more collisions, and other seed counts are not the same seeds
+        vs = [
+            versus(c, ref, **goal) for c in conds if c[0] != ref[0] and size(c[1]) == size(ref[1])
+        ]
     record = {"conditions": rows, "realistic_vs_ideal": effects, "versus": vs}
     return markdown(rows, effects, vs), record
