@@ -159,8 +159,8 @@ def parse_args(argv):
         bad = [n for n in args.seed_list if n % args.devices]
         if bad:
             ap.error(f"--seeds {bad} are not multiples of --devices = {args.devices}")
-    # the B side of --ab (and extra --set values otherwise)
-    args.lateral_sets = [
+    # the B side of --ab: --lateral, --max-degree, --cull-slots (extra --set values otherwise)
+    args.b_sets = [
         f"{k}={v}"
         for k, v in (
             ("controller.lateral", args.lateral),
@@ -169,7 +169,7 @@ def parse_args(argv):
         )
         if v is not None
     ]
-    if args.ab and not args.lateral_sets:
+    if args.ab and not args.b_sets:
         ap.error(
             "--ab compares against --lateral/--max-degree/--cull-slots: give at least one of them"
         )
@@ -186,7 +186,7 @@ def main(argv=None) -> dict:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(argv)
     log = (lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
-    sets = args.set if args.ab else [*args.set, *args.lateral_sets]
+    sets = args.set if args.ab else [*args.set, *args.b_sets]
     out = {
         "machine": machine_info(" ".join([PROG, *argv])),
         "setup": {
@@ -206,7 +206,7 @@ def main(argv=None) -> dict:
                 args.repeats,
                 args.trials,
                 sets,
-                [*sets, *args.lateral_sets],
+                [*sets, *args.b_sets],
                 log,
             )
             for n in args.seed_list

@@ -342,6 +342,6 @@ def test_bench_train_ab_option():
     from experiments.bench_train import parse_args
 
     args = parse_args(["--seeds", "64", "--ab", "--cull-slots", "17"])
-    assert args.ab and args.lateral_sets == ["run.cull_slots=17"]
+    assert args.ab and args.b_sets == ["run.cull_slots=17"]
     with pytest.raises(SystemExit):
         parse_args(["--ab"])  # nothing to compare against
