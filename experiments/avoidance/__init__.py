@@ -10,9 +10,9 @@ world with learning frozen (the "learned" criterion: :mod:`experiments.avoidance
 
 From Python::
 
-    from experiments.avoidance import train, sweep, evaluate, load, load_agent
+    from experiments.avoidance import train, sweep_or_load, evaluate, load, load_agent
     ds = train(seeds=8, trials=300)            # the results as an xarray.Dataset
-    sw = sweep({"reinforce.beta_mu": [1e-4, 3e-4]}, out="runs/lr", seeds=8, trials=300)  # a grid
+    sw = sweep_or_load("runs/lr", {"reinforce.beta_mu": [1e-4, 3e-4]}, seeds=8, trials=300)
 
 From the shell: ``python -m experiments.avoidance --seeds 8 --trials 300 --out runs/x`` (or the
 installed ``dcsjax-avoidance``). One concern per module:
@@ -66,7 +66,7 @@ from experiments.avoidance.program import TRIAL_VARS, Program, get_program
 from experiments.avoidance.results import explain, load_agent, load_agents
 from experiments.avoidance.rules import load_rules, rules_path
 from experiments.avoidance.summary import final_collision_rate, summarize
-from experiments.avoidance.sweep import sweep, sweep_or_load
+from experiments.avoidance.sweep import sweep_or_load
 
 __all__ = [
     "DEFAULTS",
@@ -99,7 +99,6 @@ __all__ = [
     "single_job",
     "static_of",
     "summarize",
-    "sweep",
     "sweep_or_load",
     "train",
     "train_or_load",
