@@ -162,14 +162,19 @@ def test_two_jax_distributed_processes_merge_to_the_whole_sweep(full, tmp_path):
 
 
 def test_changing_grid_values_does_not_recompile(full, tmp_path):
+    """New values of the same grid keys reuse the compiled program. [decision] Which leaves
+    have a run axis is part of the program (the others are shared, ``Static.shared_params``),
+    so a grid over other keys compiles its own."""
     base = A.resolve_config(None, [], seeds=6, trials=12, chunk_steps=200, eval_steps=30)
     plan = SW.make_plan(base, SW.parse_grid(["beta_mu=1e-4,3e-4", "sonar=realistic,ideal"]))
     job = SW.jobs(plan, tmp_path)[0]
     prog = A.get_program(job.st)
     fn = prog.compiled_chunks[0]  # compiled by the `full` sweep
     before = fn._cache_size()
-    plan2 = SW.make_plan(base, SW.parse_grid(["beta_mu=2e-3,5e-3", "noise=0.0,0.1"]))
+    plan2 = SW.make_plan(base, SW.parse_grid(["beta_mu=2e-3,5e-3", "sonar=ideal,realistic"]))
     job2 = SW.jobs(plan2, tmp_path)[0]
+    other = SW.jobs(SW.make_plan(base, SW.parse_grid(["beta_mu=2e-3,5e-3"])), tmp_path)[0]
+    assert other.st != job.st
     assert job2.st == job.st and A.get_program(job2.st) is prog
     c = prog.init(job2.skeys, job2.params)
     keys = driver.chunk_keys(job2.skeys, 0)

@@ -544,6 +544,12 @@ class Static:
     # None). True: every leaf of the traced parameters has a leading run axis (a sweep: grid
     # points x seeds flattened into one batch), vmapped with in_axes 0.
     batched: bool = False
+    # [decision] With ``batched``: the leaves of the traced parameters that every run shares
+    # (key paths as ``jax.tree_util.keystr`` writes them from the root, e.g. "['sim_train']
+    # .world.walls"); they have no run axis and are broadcast (in_axes None), as in a single
+    # run. A sweep shares every leaf its grid does not vary: per-run copies of the worlds and
+    # of the fixed hyper-parameters made its steps 1.4-1.9x slower (experiments.sweep).
+    shared_params: tuple[str, ...] = ()
     # > 1: the run axis is split over this many local devices with ``jax.shard_map``; each
     # device runs its own slice (no communication: runs are independent).
     n_devices: int = 1

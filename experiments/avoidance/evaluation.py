@@ -52,11 +52,18 @@ def poses_of(cfg: dict, k: int | None = None) -> dict:
     }
 
 
-def _per_run(tree, n: int, batched: bool):
-    """Every leaf with a leading run axis of ``n`` (broadcast when shared)."""
-    if batched:
+def _per_run(prog, tree, n: int, prefix: str = "['agent']"):
+    """Every leaf of ``tree`` (the traced parameters at ``prefix``) with a leading run axis of
+    ``n``: the leaves every run shares (:meth:`Program.axes`) are broadcast."""
+    ax = prog.axes(tree, prefix)
+    if ax == 0:
         return tree
-    return jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), tree)
+    grow = lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x))  # noqa: E731
+    if ax is None:
+        return jax.tree.map(grow, tree)
+    return jax.tree.map(
+        lambda a, x: grow(x) if a is None else x, ax, tree, is_leaf=lambda a: a is None
+    )
 
 
 def same_slots(p_a, p_b):
@@ -85,7 +92,7 @@ def run_final_evaluation(prog, agents, params, skeys, cfg: dict) -> dict:
     n_steps = cfg["run"]["eval_steps"]
     poses = poses_of(cfg)
     n = skeys.shape[0]
-    agent_p = _per_run(params["agent"], n, prog.st.batched)
+    agent_p = _per_run(prog, params["agent"], n)
     worlds = dict(
         zip(("sim_train", "sim_test"), same_slots(params["sim_train"], params["sim_test"]))
     )
@@ -97,7 +104,7 @@ def run_final_evaluation(prog, agents, params, skeys, cfg: dict) -> dict:
             )(jnp.arange(k))
         )(skeys)
         out[name] = prog.run_episodes(
-            policy, agents, agent_p, worlds[world], poses[world], keys, n_steps
+            policy, agents, agent_p, worlds[world], poses[world], keys, n_steps, world
         )
     return out
 
@@ -118,11 +125,12 @@ def run_check(prog, agents, params, skeys, cfg: dict, index: int) -> dict:
     tot = prog.run_episodes(
         policy,
         agents,
-        _per_run(params["agent"], n, prog.st.batched),
+        _per_run(prog, params["agent"], n),
         params[world],
         poses_of(cfg, k)[world],
         keys,
         cfg["run"]["eval_steps"],
+        world,
     )
     speed, c100 = pooled(tot, params[world].dt)
     return {

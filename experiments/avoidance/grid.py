@@ -105,11 +105,28 @@ def grid_configs(base: dict, axes: list[Axis]) -> list[dict]:
     return out
 
 
-def stack_params(cfgs: list[dict], n_seeds: int):
-    """Traced parameters of every grid point, each repeated for the seeds: leaves ``[G·S, …]``."""
+def stack_params(cfgs: list[dict], n_seeds: int, shared: tuple[str, ...] = ()):
+    """Traced parameters of every grid point, each repeated for the seeds: leaves ``[G·S, …]``;
+    the leaves named in ``shared`` (key paths, :func:`shared_leaves`) once, with no run axis."""
 
     points = stack([build_params(c) for c in cfgs])
-    return jax.tree.map(lambda x: jnp.repeat(x, n_seeds, axis=0), points)
+    names = set(shared)
+    return jax.tree_util.tree_map_with_path(
+        lambda path, x: x[0] if jax.tree_util.keystr(path) in names else jnp.repeat(x, n_seeds, 0),
+        points,
+    )
+
+
+def shared_leaves(cfgs: list[dict]) -> tuple[str, ...]:
+    """The key paths (``jax.tree_util.keystr``) of the traced parameters that are equal at every
+    grid point of ``cfgs``: a sweep passes them once, shared by all its runs
+    (``Static.shared_params``), so that its step costs what a single run's does."""
+    flat = [jax.tree_util.tree_flatten_with_path(build_params(c))[0] for c in cfgs]
+    return tuple(
+        jax.tree_util.keystr(path)
+        for i, (path, x) in enumerate(flat[0])
+        if all(np.array_equal(np.asarray(f[i][1]), np.asarray(x)) for f in flat[1:])
+    )
 
 
 def grid_specs(grid) -> list[str]:

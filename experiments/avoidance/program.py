@@ -86,32 +86,58 @@ class Program:
 
     def __init__(self, st: Static):
         self.st = st
-        self.p_ax = 0 if st.batched else None  # vmap axis of the traced parameters
         self.env = sim.LabmateEnv(sim_config(st.max_segments, st.cull_slots))
         self.ctl = controller(st.n_max, st.kohonen, self.env.config, st.lateral, st.max_degree)
         self._chunks: dict = {}
         self._eval_jit = None
         self.init = jax.jit(self._sharded(self.init_runs, n_args=2))
 
-    def _sharded(self, fn, n_args: int, shared: tuple[int, ...] = ()):
+    def axes(self, tree, prefix: str = ""):
+        """The ``vmap`` in_axes prefix of ``tree``, the traced parameters found at ``prefix``
+        of the whole parameter tree (``""``: the whole tree, ``"['agent']"``, ``"['sim_test']"``):
+        ``None`` when every run shares them, ``0`` when every leaf has a leading run axis, else
+        a tree of per-leaf axes (``None`` for the leaves in ``st.shared_params``)."""
+        if not self.st.batched:
+            return None
+        if not self.st.shared_params:
+            return 0
+        shared = set(self.st.shared_params)
+        return jax.tree_util.tree_map_with_path(
+            lambda path, _: None if prefix + jax.tree_util.keystr(path) in shared else 0, tree
+        )
+
+    def _sharded(self, fn, n_args: int, shared: tuple[int, ...] = (), prefix: str = ""):
         """``fn(*run_batched_args, params, ...)`` split over ``st.n_devices`` local devices
         along the run axis with ``jax.shard_map`` (identity for one device). The first
         ``n_args - 1`` arguments have a leading run axis; argument ``n_args - 1`` is the traced
-        parameters (a run axis too when ``st.batched``); later arguments have a run axis
-        unless their index is in ``shared`` (every device gets those whole)."""
+        parameters found at ``prefix`` (their run axes as :meth:`axes` says); later arguments
+        have a run axis unless their index is in ``shared`` (every device gets those whole)."""
         if self.st.n_devices <= 1:
             return fn
         from jax.sharding import Mesh
         from jax.sharding import PartitionSpec as P
 
         mesh = Mesh(np.array(jax.local_devices()[: self.st.n_devices]), ("runs",))
-        p_spec = P("runs") if self.st.batched else P()
         n_total = max([n_args, *(i + 1 for i in shared)])
-        specs = [P() if i in shared else P("runs") for i in range(n_total)]
-        specs[n_args - 1] = p_spec
-        return jax.shard_map(
-            fn, mesh=mesh, in_specs=tuple(specs), out_specs=P("runs"), check_vma=False
-        )
+
+        def call(*args):
+            ax = self.axes(args[n_args - 1], prefix)
+            p_spec = (
+                P()
+                if ax is None
+                else P("runs")
+                if ax == 0
+                else jax.tree.map(
+                    lambda a: P() if a is None else P("runs"), ax, is_leaf=lambda a: a is None
+                )
+            )
+            specs = [P() if i in shared else P("runs") for i in range(n_total)]
+            specs[n_args - 1] = p_spec
+            return jax.shard_map(
+                fn, mesh=mesh, in_specs=tuple(specs), out_specs=P("runs"), check_vma=False
+            )(*args)
+
+        return call
 
     def chunk(self, carry, keys, params, sim_key: str, n_steps: int, learn: bool, record: bool):
         """``n_steps`` loop iterations for every run (one compiled program per static choice)."""
@@ -144,16 +170,17 @@ class Program:
                 c["frozen"] = jnp.zeros((), bool)
             return c
 
-        return jax.vmap(one, in_axes=(0, self.p_ax))(seed_keys, params)
+        return jax.vmap(one, in_axes=(0, self.axes(params)))(seed_keys, params)
 
     # ---- one chunk of loop iterations over all seeds -------------------------------------------
 
     def steps(self, carry, keys, params, sim_key, n_steps: int, learn: bool, record: bool):
         """``n_steps`` iterations for every seed; ``keys[S, 2]`` per-run keys (step ``s`` of a
         run draws from ``fold_in(key, s)``, ``s`` counted in the carry)."""
-        ctl, env, target, p_ax = self.ctl, self.env, self.st.trials, self.p_ax
+        ctl, env, target = self.ctl, self.env, self.st.trials
         p_sim = params[sim_key]
         p_agent = params["agent"]
+        a_ax, s_ax = self.axes(p_agent, "['agent']"), self.axes(p_sim, f"['{sim_key}']")
         n = keys.shape[0]
 
         def body(c, t):
@@ -169,7 +196,7 @@ class Program:
                 learns = learns & ~c["frozen"]
             # 1. the agent sees s_t and r(t), learns from δ(t), draws u_t
             step = functools.partial(ctl.step, grow=False)
-            agent, u, info, req = jax.vmap(step, in_axes=(0, 0, 0, 0, 0, 0, p_ax, 0))(
+            agent, u, info, req = jax.vmap(step, in_axes=(0, 0, 0, 0, 0, 0, a_ax, 0))(
                 k_agent,
                 c["agent"],
                 c["sim"].readings,
@@ -180,7 +207,7 @@ class Program:
                 learns,
             )
             # growth only for the agents that may insert (a compacted pass; the same result)
-            agent = ctl.grow_where(agent, req, p_agent, params_axis=p_ax)
+            agent = ctl.grow_where(agent, req, p_agent, params_axis=a_ax)
             acc = dict(c["acc"])
             had_prev = c["agent"].prev_valid
             acc["td2"] = acc["td2"] + jnp.where(had_prev, info.td_error**2, 0.0)
@@ -203,11 +230,11 @@ class Program:
             # 3. the simulator: drive (not done) or orientation behaviour (done). u is the
             # pre-clip sample (eq. 10): the simulator clips it to the actuator limits for
             # execution only, and returns its reward (eqs. 17-18, r_final)
-            term, _, cinfo, _ = jax.vmap(env.step_core, in_axes=(0, 0, 0, p_ax))(
+            term, _, cinfo, _ = jax.vmap(env.step_core, in_axes=(0, 0, 0, s_ax))(
                 k_env, c["sim"], u, p_sim
             )
             oriented, _ = sim.orient_where(
-                k_or, c["sim"], done, p_sim, env.config, params_axis=p_ax
+                k_or, c["sim"], done, p_sim, env.config, params_axis=s_ax
             )
             new_sim = jax.tree.map(
                 lambda a, b: jnp.where(done.reshape((n,) + (1,) * (a.ndim - 1)), a, b),
@@ -219,7 +246,7 @@ class Program:
             # once per step, here, on the merged readings and carried: recomputing Ψ(s_{t-1})
             # inside step_core (its reward hook) rounds the 8-term sum differently in another
             # XLA fusion, which changes trajectories at the float32 rounding level
-            psi_new = jax.vmap(sim.psi, in_axes=(0, p_ax))(new_sim.readings, p_sim)
+            psi_new = jax.vmap(sim.psi, in_axes=(0, s_ax))(new_sim.readings, p_sim)
             collision = cinfo["collision"] & ~done
             r = sim.from_potentials(c["psi"], psi_new, collision, p_sim, cinfo["distance"])
             r = jnp.where(done, 0.0, r)  # the orientation behaviour earns nothing
@@ -267,7 +294,7 @@ class Program:
         def start(key, agent, p):
             return fresh_carry(self.env, jax.random.fold_in(key, 11), agent, p["sim_test"])
 
-        ev = jax.vmap(start, in_axes=(0, 0, self.p_ax))(keys, agents, params)
+        ev = jax.vmap(start, in_axes=(0, 0, self.axes(params)))(keys, agents, params)
 
         # count collisions/distance with an accumulator outside the trial records
         def body(c, t):
@@ -304,25 +331,33 @@ class Program:
 
     POLICIES = ("mean", "sample", "wanderer")
 
-    def episodes(self, agents, p_agent, p_sim, poses, keys, which, n_steps: int):
+    def episodes(
+        self, agents, p_agent, p_sim, poses, keys, which, n_steps: int, sim_key: str = "sim_test"
+    ):
         """Frozen-policy episodes: for run ``r`` and start pose ``k``, ``n_steps`` controller
         steps from ``poses[k]`` in ``p_sim``'s world; a trial that ends (collision or time-out)
         is followed by the orientation behaviour, as in training. ``which`` (traced, an index
         into :data:`POLICIES`): the controller's mean action u = μ, a sampled action
         u ~ N(μ, σ²) (eq. 10), or the simulator's hand-coded wanderer. ``agents`` and
-        ``p_agent`` have a leading run axis; ``p_sim`` too when ``st.batched``; ``keys[R, K,
-        2]``. Returns totals ``{distance, collisions, steps}`` of shape ``[R, K]``. Unjitted;
-        see :meth:`run_episodes`."""
+        ``p_agent`` have a leading run axis; ``p_sim`` (``params[sim_key]``, or a world padded
+        from it) has the run axes :meth:`axes` gives; ``keys[R, K, 2]``. Returns totals
+        ``{distance, collisions, steps}`` of shape ``[R, K]``. Unjitted; see
+        :meth:`run_episodes`."""
         from sim.render import wander_policy
 
         r, k = keys.shape[:2]
         b = r * k
         env, ctl = self.env, self.ctl
-        if self.st.batched:  # one parameter set per run -> per episode
-            p_flat = jax.tree.map(lambda x: jnp.repeat(x, k, axis=0), p_sim)
-            p_ax = 0
-        else:
-            p_flat, p_ax = p_sim, None
+        p_ax = self.axes(p_sim, f"['{sim_key}']")
+        if p_ax is None:
+            p_flat = p_sim
+        else:  # one parameter set per run -> per episode (the shared leaves stay shared)
+            rep = lambda a, x: x if a is None else jnp.repeat(x, k, axis=0)  # noqa: E731
+            p_flat = (
+                jax.tree.map(lambda x: rep(0, x), p_sim)
+                if p_ax == 0
+                else jax.tree.map(rep, p_ax, p_sim, is_leaf=lambda a: a is None)
+            )
         pose = jnp.tile(jnp.asarray(poses, jnp.float32), (r, 1))  # [B, 3], run-major
         kflat = keys.reshape(b, 2)
 
@@ -358,15 +393,32 @@ class Program:
         (_, tot), _ = jax.lax.scan(body, (states, tot0), jnp.arange(n_steps))
         return jax.tree.map(lambda x: x.reshape(r, k), tot)
 
-    def run_episodes(self, policy: str, agents, p_agent, p_sim, poses, keys, n_steps: int):
+    def run_episodes(
+        self,
+        policy: str,
+        agents,
+        p_agent,
+        p_sim,
+        poses,
+        keys,
+        n_steps: int,
+        sim_key: str = "sim_test",
+    ):
         """:meth:`episodes` jitted (and sharded over the run axis) for ``policy`` in
         :data:`POLICIES`: one compilation serves every policy, and every world whose walls
-        have the same number of slots. Host arrays ``[R, K]``."""
-        fkey = ("episodes", n_steps)
+        have the same number of slots and whose parameters have the same run axes. Host
+        arrays ``[R, K]``."""
+        ax = self.axes(p_sim, f"['{sim_key}']")
+        flags = (
+            ax if ax is None or ax == 0 else tuple(jax.tree.leaves(ax, is_leaf=lambda a: a is None))
+        )
+        fkey = ("episodes", n_steps, flags)
         if fkey not in self._chunks:
-            f = functools.partial(self.episodes, n_steps=n_steps)
+            f = functools.partial(self.episodes, n_steps=n_steps, sim_key=sim_key)
             # (agents, p_agent, p_sim, poses, keys, which): the poses and the policy are shared
-            self._chunks[fkey] = jax.jit(self._sharded(f, n_args=3, shared=(3, 5)))
+            self._chunks[fkey] = jax.jit(
+                self._sharded(f, n_args=3, shared=(3, 5), prefix=f"['{sim_key}']")
+            )
         which = jnp.asarray(self.POLICIES.index(policy), jnp.int32)
         return jax.device_get(self._chunks[fkey](agents, p_agent, p_sim, poses, keys, which))
 

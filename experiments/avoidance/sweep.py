@@ -55,7 +55,14 @@ from experiments.avoidance.config import (
     static_of,
     with_defaults,
 )
-from experiments.avoidance.grid import Axis, grid_configs, grid_specs, parse_grid, stack_params
+from experiments.avoidance.grid import (
+    Axis,
+    grid_configs,
+    grid_specs,
+    parse_grid,
+    shared_leaves,
+    stack_params,
+)
 from experiments.avoidance.program import get_program
 from experiments.avoidance.summary import final_collision_rate, summarize
 
@@ -169,18 +176,30 @@ def jobs(plan: Plan, out: Path) -> list[driver.Job]:
     import jax
 
     base = plan.cfgs[plan.points[0]]
-    params = stack_params([plan.cfgs[g] for g in plan.points], plan.n_seeds)
+    # the leaves no grid point changes are passed once (over all points, so every part of a
+    # split sweep compiles the same program)
+    shared = shared_leaves(plan.cfgs)
+    params = stack_params([plan.cfgs[g] for g in plan.points], plan.n_seeds, shared)
     keys1 = np.asarray(driver.seed_keys(base["run"]["root_seed"], plan.n_seeds))
     skeys = np.tile(keys1, (len(plan.points), 1))  # common random numbers: seed s, same key
     st = dataclasses.replace(
-        static_of(base), n_seeds=plan.runs_per_program, batched=True, n_devices=plan.n_devices
+        static_of(base),
+        n_seeds=plan.runs_per_program,
+        batched=True,
+        n_devices=plan.n_devices,
+        shared_params=shared,
     )
+    names = set(shared)
     out_jobs = []
     for k in range(plan.n_programs):
         lo, hi = k * plan.runs_per_program, min((k + 1) * plan.runs_per_program, plan.n_runs)
         n_real = hi - lo
-        p = driver.pad_runs(
-            jax.tree.map(lambda x, a=lo, b=hi: x[a:b], params), plan.runs_per_program - n_real
+        pad = plan.runs_per_program - n_real
+        p = jax.tree_util.tree_map_with_path(
+            lambda path, x, a=lo, b=hi, pad=pad: (
+                x if jax.tree_util.keystr(path) in names else driver.pad_runs(x[a:b], pad)
+            ),
+            params,
         )
         keys = driver.pad_runs(jax.numpy.asarray(skeys[lo:hi]), plan.runs_per_program - n_real)
         label = f"[program {k + 1}/{plan.n_programs}]" if plan.n_programs > 1 else ""
