@@ -9,6 +9,8 @@ reinforcement + trial records), JAX against a plain NumPy loop for one seed. Pri
                                       # dense against neighbour lists, alternating chunks
     python -m experiments.bench_train --seeds 1024 --steps 500 --repeats 6 --cull-slots 17 --ab
                                       # the full wall cast against per-robot culling
+    python -m experiments.bench_train --seeds 96 --grid sonar=realistic,ideal --ab
+                                      # a sweep's step: per-run parameters against shared ones
 
 What is timed, and what each number of the JSON means: :mod:`experiments.avoidance.bench` (the
 training step at each seed count, compilations, state size, the NumPy comparison, end to end)
@@ -28,6 +30,7 @@ from experiments.avoidance.bench import (
     bench_ab,
     bench_jax,
     bench_numpy,
+    bench_sweep_ab,
     compile_logging,
     default_steps,
     end_to_end,
@@ -110,6 +113,15 @@ def parse_args(argv):
         "process, --repeats pairs per seed count (one device, no NumPy reference)",
     )
     ap.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=SPEC",
+        help="with --ab: time a sweep's step over this grid (as experiments.sweep; --seeds per "
+        "grid point): every traced parameter copied per run (A) against the leaves no grid "
+        "point changes shared by all runs (B)",
+    )
+    ap.add_argument(
         "--end-to-end",
         action="store_true",
         help="also time python -m experiments.avoidance (subprocess)",
@@ -169,7 +181,14 @@ def parse_args(argv):
         )
         if v is not None
     ]
-    if args.ab and not args.b_sets:
+    if args.grid and not args.ab:
+        ap.error("--grid times a sweep's step as an A/B: add --ab")
+    if args.grid and args.b_sets:
+        ap.error(
+            "--grid compares per-run against shared parameters: leave out "
+            "--lateral/--max-degree/--cull-slots (use --set for both sides)"
+        )
+    if args.ab and not args.b_sets and not args.grid:
         ap.error(
             "--ab compares against --lateral/--max-degree/--cull-slots: give at least one of them"
         )
@@ -198,7 +217,14 @@ def main(argv=None) -> dict:
             "note": "Program.chunk(..., 'sim_train', n_steps, learn=True, record=True) as train()",
         },
     }
-    if args.ab:
+    if args.grid:
+        out["ab"] = [
+            bench_sweep_ab(
+                args.grid, n, args.steps or default_steps(n), args.repeats, args.trials, sets, log
+            )
+            for n in args.seed_list
+        ]
+    elif args.ab:
         out["ab"] = [
             bench_ab(
                 n,

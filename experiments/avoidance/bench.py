@@ -304,11 +304,45 @@ def bench_ab(
     for name, sets in (("a", sets_a), ("b", sets_b)):
         cfg = make_config(n_seeds, n_steps, trials, sets)
         st = static_of(cfg)
-        prog, params = get_program(st), build_params(cfg)
-        skeys = seed_keys(cfg["run"]["root_seed"], st.n_seeds)
-        side = {"prog": prog, "params": params, "skeys": skeys, "st": st, "times": []}
-        side["carry"] = jax.block_until_ready(prog.init(skeys, params))
-        sides[name] = side
+        sides[name] = _side(st, build_params(cfg), seed_keys(cfg["run"]["root_seed"], st.n_seeds))
+    row = {"seeds": n_seeds, "sets_a": list(sets_a), "sets_b": list(sets_b)}
+    return _alternate(sides, row, n_steps, repeats, log)
+
+
+def bench_sweep_ab(
+    grid: list[str], n_seeds: int, n_steps: int, repeats: int, trials: int, sets=(), log=None
+) -> dict:
+    """A sweep's ``Program.chunk`` (the grid ``grid`` x ``n_seeds`` seeds per point, one
+    batch on one device) with a per-run copy of every traced parameter (A, as sweeps ran
+    before ``Static.shared_params``) against the leaves no grid point changes passed once (B,
+    :func:`experiments.avoidance.sweep.jobs`), in alternation as :func:`bench_ab`."""
+    from pathlib import Path
+
+    from experiments.avoidance import sweep as SW
+
+    plan = SW.make_plan(
+        make_config(n_seeds, n_steps, trials, sets), SW.parse_grid(grid), n_devices=1
+    )
+    sides = {}
+    for name, share in (("a", False), ("b", True)):
+        job = SW.jobs(plan, Path("unused"), share=share)[0]
+        sides[name] = _side(job.st, job.params, job.skeys)
+    row = {"seeds": plan.n_runs, "seeds_per_point": n_seeds, "grid": list(grid)}
+    row["shared_leaves_b"] = len(sides["b"]["st"].shared_params)
+    return _alternate(sides, row, n_steps, repeats, log)
+
+
+def _side(st, params, skeys) -> dict:
+    prog = get_program(st)
+    side = {"prog": prog, "params": params, "skeys": skeys, "st": st, "times": []}
+    side["carry"] = jax.block_until_ready(prog.init(skeys, params))
+    return side
+
+
+def _alternate(sides: dict, row: dict, n_steps: int, repeats: int, log) -> dict:
+    """Time ``repeats`` alternating pairs of chunks of ``sides["a"]`` and ``sides["b"]`` after
+    one warm-up call of each; ``row`` is extended with the timings and returned."""
+    n_seeds = row["seeds"]
 
     def chunk(side, i):
         t0 = time.perf_counter()
@@ -331,12 +365,10 @@ def bench_ab(
             sides[name]["times"].append(chunk(sides[name], 1 + r))
     ta, tb = sides["a"]["times"], sides["b"]["times"]
     row = {
-        "seeds": n_seeds,
+        **row,
         "steps": n_steps,
         "repeats": repeats,
         "order": "alternating pairs: AB, BA, AB, ...",
-        "sets_a": list(sets_a),
-        "sets_b": list(sets_b),
         "first_call_s": first,
         "seconds_a": ta,
         "seconds_b": tb,

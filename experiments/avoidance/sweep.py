@@ -171,14 +171,16 @@ def make_plan(
     return Plan(axes, cfgs, points, part, s, n_dev, n_prog, per_prog, per_run, budget)
 
 
-def jobs(plan: Plan, out: Path) -> list[driver.Job]:
-    """The programs of this part: equal batch sizes (the last padded), so one compilation."""
+def jobs(plan: Plan, out: Path, share: bool = True) -> list[driver.Job]:
+    """The programs of this part: equal batch sizes (the last padded), so one compilation.
+    ``share=False``: every run gets its own copy of every traced parameter (the benchmark's
+    baseline)."""
     import jax
 
     base = plan.cfgs[plan.points[0]]
     # the leaves no grid point changes are passed once (over all points, so every part of a
     # split sweep compiles the same program)
-    shared = shared_leaves(plan.cfgs)
+    shared = shared_leaves(plan.cfgs) if share else ()
     params = stack_params([plan.cfgs[g] for g in plan.points], plan.n_seeds, shared)
     keys1 = np.asarray(driver.seed_keys(base["run"]["root_seed"], plan.n_seeds))
     skeys = np.tile(keys1, (len(plan.points), 1))  # common random numbers: seed s, same key
