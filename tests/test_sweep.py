@@ -224,3 +224,21 @@ def test_logspace_and_dry_run(capsys):
     assert S.main([*BASE, *GRID, "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "grid beta_mu[2] x sonar[2] = 4 points" in out and "24 runs" in out
+
+
+def test_shared_parameters_step_like_per_run_copies():
+    """The leaves no grid point changes are passed once (``Static.shared_params``): the worlds
+    among them; the trial records equal those of a per-run copy of every parameter, bit for
+    bit (the benchmark's A/B, ``python -m experiments.bench_train --grid ... --ab``)."""
+    from experiments.avoidance.bench import bench_sweep_ab
+    from experiments.bench_train import parse_args
+
+    row = bench_sweep_ab(["sonar=realistic,ideal"], 6, 80, 1, 12)
+    assert row["seeds"] == 12 and row["same_trial_records"]
+    base = A.resolve_config(None, [], seeds=6, trials=12, chunk_steps=80)
+    plan = SW.make_plan(base, SW.parse_grid(["sonar=realistic,ideal"]), n_devices=1)
+    shared = set(SW.jobs(plan, Path("unused"))[0].st.shared_params)
+    assert "['sim_train'].world.walls" in shared and "['agent'].beta_mu" in shared
+    assert "['sim_train'].cone_width" not in shared  # the sonar presets differ in it
+    with pytest.raises(SystemExit):
+        parse_args(["--grid", "sonar=realistic,ideal"])  # an A/B only
