@@ -11,7 +11,7 @@ from nbclient import NotebookClient
 NB_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 # what each notebook must print when it works (a computed result, not just a heading)
 EXPECT = {
-    "seed_variance.ipynb": ["learned (final)", "difference realistic - ideal", "Welch"],
+    "seed_variance.ipynb": ["learned at end", "difference realistic - ideal", "Welch", "disjoint"],
     "lr_sweep.ipynb": ["p Holm", "best on the tuning seeds", "fresh seeds, best"],
     "rules.ipynb": ["rules. IF the eight sonar readings", "rules, mean sigma_v"],
     "prior_knowledge.ipynb": ["training collisions: whole run", "improves on the prior"],
