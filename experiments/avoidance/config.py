@@ -547,10 +547,11 @@ class Static:
     # [decision] With ``batched``: the leaves of the traced parameters that every run shares
     # (key paths as ``jax.tree_util.keystr`` writes them from the root, e.g. "['sim_train']
     # .world.walls"); they have no run axis and are broadcast (in_axes None), as in a single
-    # run. A sweep shares every leaf its grid does not vary: with per-run copies of the worlds
-    # and of the fixed hyper-parameters a training chunk of a sonar sweep took 12 % and its
-    # evaluation 38 % longer than a plain run of the same batch; shared, 3 % and 19 %
-    # (192 runs, one device; `python -m experiments.bench_train --grid ... --ab`).
+    # run. A sweep shares every leaf that no grid point (of its part) changes: with per-run
+    # copies of the worlds and of the fixed hyper-parameters a training chunk of a sonar
+    # sweep took 12 % and its evaluation 38 % longer than a plain run of the same batch;
+    # shared, 3 % and 19 % (192 runs, one device; `python -m experiments.bench_train --grid
+    # ... --ab`).
     shared_params: tuple[str, ...] = ()
     # > 1: the run axis is split over this many local devices with ``jax.shard_map``; each
     # device runs its own slice (no communication: runs are independent).

@@ -25,6 +25,7 @@ import numpy as np
 
 import sim
 from experiments.avoidance.build import load_worlds
+from experiments.avoidance.program import at
 
 # condition -> (world, policy); the order is the dataset's `condition` coordinate
 CONDITIONS = {
@@ -52,17 +53,11 @@ def poses_of(cfg: dict, k: int | None = None) -> dict:
     }
 
 
-def _per_run(prog, tree, n: int, prefix: str = "['agent']"):
-    """Every leaf of ``tree`` (the traced parameters at ``prefix``) with a leading run axis of
-    ``n``: the leaves every run shares (:meth:`Program.axes`) are broadcast."""
-    ax = prog.axes(tree, prefix)
-    if ax == 0:
-        return tree
-    grow = lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x))  # noqa: E731
-    if ax is None:
-        return jax.tree.map(grow, tree)
-    return jax.tree.map(
-        lambda a, x: grow(x) if a is None else x, ax, tree, is_leaf=lambda a: a is None
+def _per_run(prog, tree, n: int):
+    """Every leaf of ``tree`` (the agent's traced parameters) with a leading run axis of ``n``:
+    the leaves every run shares (:meth:`Program.map_runs`) are broadcast."""
+    return prog.map_runs(
+        tree, at("agent"), lambda x: x, lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x))
     )
 
 

@@ -19,8 +19,8 @@ import numpy as np
 
 from dcsjax.batching import stack
 from dcsjax.validation import ConfigError
-from experiments.avoidance.build import build_params
 from experiments.avoidance.config import STATIC_KEYS, parse_value, resolve_key, validate_config
+from experiments.avoidance.program import by_sharing
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,23 +105,20 @@ def grid_configs(base: dict, axes: list[Axis]) -> list[dict]:
     return out
 
 
-def stack_params(cfgs: list[dict], n_seeds: int, shared: tuple[str, ...] = ()):
-    """Traced parameters of every grid point, each repeated for the seeds: leaves ``[G·S, …]``;
-    the leaves named in ``shared`` (key paths, :func:`shared_leaves`) once, with no run axis."""
-
-    points = stack([build_params(c) for c in cfgs])
-    names = set(shared)
-    return jax.tree_util.tree_map_with_path(
-        lambda path, x: x[0] if jax.tree_util.keystr(path) in names else jnp.repeat(x, n_seeds, 0),
-        points,
+def stack_params(points: list, n_seeds: int, shared: tuple[str, ...] = ()):
+    """The traced parameters of every grid point (``build_params`` of each), each repeated
+    for the seeds: leaves ``[G·S, …]``; the leaves named in ``shared`` (key paths,
+    :func:`shared_leaves`) once, with no run axis."""
+    return by_sharing(
+        stack(points), shared, lambda x: jnp.repeat(x, n_seeds, axis=0), lambda x: x[0]
     )
 
 
-def shared_leaves(cfgs: list[dict]) -> tuple[str, ...]:
+def shared_leaves(points: list) -> tuple[str, ...]:
     """The key paths (``jax.tree_util.keystr``) of the traced parameters that are equal at every
-    grid point of ``cfgs``: a sweep passes them once, shared by all its runs
-    (``Static.shared_params``), so that its step costs what a single run's does."""
-    flat = [jax.tree_util.tree_flatten_with_path(build_params(c))[0] for c in cfgs]
+    grid point (``points``: ``build_params`` of each): a sweep passes them once, shared by all
+    its runs (``Static.shared_params``), so that its step costs what a single run's does."""
+    flat = [jax.tree_util.tree_flatten_with_path(p)[0] for p in points]
     return tuple(
         jax.tree_util.keystr(path)
         for i, (path, x) in enumerate(flat[0])

@@ -71,6 +71,23 @@ def trial_record(acc: dict, units):
     }
 
 
+def at(name: str) -> str:
+    """The key path (``jax.tree_util.keystr``) of the traced parameters' entry ``name``, e.g.
+    ``at("agent") == "['agent']"``: the ``prefix`` of :meth:`Program.axes`."""
+    return jax.tree_util.keystr((jax.tree_util.DictKey(name),))
+
+
+def by_sharing(tree, shared, f_run, f_shared, prefix: str = ""):
+    """``tree`` (the traced parameters found at ``prefix``) with ``f_shared`` applied to the
+    leaves whose key paths are in ``shared`` (``Static.shared_params``) and ``f_run`` to the
+    others, those with a run axis."""
+    names = set(shared)
+    return jax.tree_util.tree_map_with_path(
+        lambda path, x: f_shared(x) if prefix + jax.tree_util.keystr(path) in names else f_run(x),
+        tree,
+    )
+
+
 @functools.lru_cache(maxsize=8)
 def get_program(st: Static) -> Program:
     """One :class:`Program` (and so one compilation) per static configuration."""
@@ -92,19 +109,21 @@ class Program:
         self._eval_jit = None
         self.init = jax.jit(self._sharded(self.init_runs, n_args=2))
 
+    def map_runs(self, tree, prefix: str, f_run, f_shared=lambda x: x):
+        """``tree`` (the traced parameters found at ``prefix`` of the whole tree: ``""``, or
+        ``at("agent")``, ``at("sim_test")``, …) with ``f_run`` applied to the leaves that have
+        a leading run axis and ``f_shared`` to those every run shares: all of them in a single
+        run, ``st.shared_params`` in a sweep."""
+        if not self.st.batched:
+            return jax.tree.map(f_shared, tree)
+        return by_sharing(tree, self.st.shared_params, f_run, f_shared, prefix)
+
     def axes(self, tree, prefix: str = ""):
-        """The ``vmap`` in_axes prefix of ``tree``, the traced parameters found at ``prefix``
-        of the whole parameter tree (``""``: the whole tree, ``"['agent']"``, ``"['sim_test']"``):
-        ``None`` when every run shares them, ``0`` when every leaf has a leading run axis, else
-        a tree of per-leaf axes (``None`` for the leaves in ``st.shared_params``)."""
+        """The ``vmap`` in_axes prefix of ``tree`` (see :meth:`map_runs`): ``None`` in a single
+        run, else a tree of per-leaf axes, ``0`` or ``None`` (shared)."""
         if not self.st.batched:
             return None
-        if not self.st.shared_params:
-            return 0
-        shared = set(self.st.shared_params)
-        return jax.tree_util.tree_map_with_path(
-            lambda path, _: None if prefix + jax.tree_util.keystr(path) in shared else 0, tree
-        )
+        return self.map_runs(tree, prefix, lambda _: 0, lambda _: None)
 
     def _sharded(self, fn, n_args: int, shared: tuple[int, ...] = (), prefix: str = ""):
         """``fn(*run_batched_args, params, ...)`` split over ``st.n_devices`` local devices
@@ -121,18 +140,10 @@ class Program:
         n_total = max([n_args, *(i + 1 for i in shared)])
 
         def call(*args):
-            ax = self.axes(args[n_args - 1], prefix)
-            p_spec = (
-                P()
-                if ax is None
-                else P("runs")
-                if ax == 0
-                else jax.tree.map(
-                    lambda a: P() if a is None else P("runs"), ax, is_leaf=lambda a: a is None
-                )
-            )
             specs = [P() if i in shared else P("runs") for i in range(n_total)]
-            specs[n_args - 1] = p_spec
+            specs[n_args - 1] = self.map_runs(
+                args[n_args - 1], prefix, lambda _: P("runs"), lambda _: P()
+            )
             return jax.shard_map(
                 fn, mesh=mesh, in_specs=tuple(specs), out_specs=P("runs"), check_vma=False
             )(*args)
@@ -180,7 +191,7 @@ class Program:
         ctl, env, target = self.ctl, self.env, self.st.trials
         p_sim = params[sim_key]
         p_agent = params["agent"]
-        a_ax, s_ax = self.axes(p_agent, "['agent']"), self.axes(p_sim, f"['{sim_key}']")
+        a_ax, s_ax = self.axes(p_agent, at("agent")), self.axes(p_sim, at(sim_key))
         n = keys.shape[0]
 
         def body(c, t):
@@ -348,16 +359,9 @@ class Program:
         r, k = keys.shape[:2]
         b = r * k
         env, ctl = self.env, self.ctl
-        p_ax = self.axes(p_sim, f"['{sim_key}']")
-        if p_ax is None:
-            p_flat = p_sim
-        else:  # one parameter set per run -> per episode (the shared leaves stay shared)
-            rep = lambda a, x: x if a is None else jnp.repeat(x, k, axis=0)  # noqa: E731
-            p_flat = (
-                jax.tree.map(lambda x: rep(0, x), p_sim)
-                if p_ax == 0
-                else jax.tree.map(rep, p_ax, p_sim, is_leaf=lambda a: a is None)
-            )
+        # one parameter set per run -> per episode (the shared leaves stay shared)
+        p_ax = self.axes(p_sim, at(sim_key))
+        p_flat = self.map_runs(p_sim, at(sim_key), lambda x: jnp.repeat(x, k, axis=0))
         pose = jnp.tile(jnp.asarray(poses, jnp.float32), (r, 1))  # [B, 3], run-major
         kflat = keys.reshape(b, 2)
 
@@ -408,16 +412,13 @@ class Program:
         :data:`POLICIES`: one compilation serves every policy, and every world whose walls
         have the same number of slots and whose parameters have the same run axes. Host
         arrays ``[R, K]``."""
-        ax = self.axes(p_sim, f"['{sim_key}']")
-        flags = (
-            ax if ax is None or ax == 0 else tuple(jax.tree.leaves(ax, is_leaf=lambda a: a is None))
-        )
-        fkey = ("episodes", n_steps, flags)
+        per_run = self.map_runs(p_sim, at(sim_key), lambda _: True, lambda _: False)
+        fkey = ("episodes", n_steps, tuple(jax.tree.leaves(per_run)))
         if fkey not in self._chunks:
             f = functools.partial(self.episodes, n_steps=n_steps, sim_key=sim_key)
             # (agents, p_agent, p_sim, poses, keys, which): the poses and the policy are shared
             self._chunks[fkey] = jax.jit(
-                self._sharded(f, n_args=3, shared=(3, 5), prefix=f"['{sim_key}']")
+                self._sharded(f, n_args=3, shared=(3, 5), prefix=at(sim_key))
             )
         which = jnp.asarray(self.POLICIES.index(policy), jnp.int32)
         return jax.device_get(self._chunks[fkey](agents, p_agent, p_sim, poses, keys, which))

@@ -63,7 +63,7 @@ from experiments.avoidance.grid import (
     shared_leaves,
     stack_params,
 )
-from experiments.avoidance.program import get_program
+from experiments.avoidance.program import by_sharing, get_program
 from experiments.avoidance.summary import final_collision_rate, summarize
 
 # keys that change shapes or the compiled program (the schema's static keys) are not a grid
@@ -178,10 +178,11 @@ def jobs(plan: Plan, out: Path, share: bool = True) -> list[driver.Job]:
     import jax
 
     base = plan.cfgs[plan.points[0]]
-    # the leaves no grid point changes are passed once (over all points, so every part of a
-    # split sweep compiles the same program)
-    shared = shared_leaves(plan.cfgs) if share else ()
-    params = stack_params([plan.cfgs[g] for g in plan.points], plan.n_seeds, shared)
+    # the leaves no grid point of this part changes are passed once (the results do not
+    # depend on it: tested against per-run copies and against plain runs)
+    points = [build_params(plan.cfgs[g]) for g in plan.points]
+    shared = shared_leaves(points) if share else ()
+    params = stack_params(points, plan.n_seeds, shared)
     keys1 = np.asarray(driver.seed_keys(base["run"]["root_seed"], plan.n_seeds))
     skeys = np.tile(keys1, (len(plan.points), 1))  # common random numbers: seed s, same key
     st = dataclasses.replace(
@@ -191,17 +192,13 @@ def jobs(plan: Plan, out: Path, share: bool = True) -> list[driver.Job]:
         n_devices=plan.n_devices,
         shared_params=shared,
     )
-    names = set(shared)
     out_jobs = []
     for k in range(plan.n_programs):
         lo, hi = k * plan.runs_per_program, min((k + 1) * plan.runs_per_program, plan.n_runs)
         n_real = hi - lo
         pad = plan.runs_per_program - n_real
-        p = jax.tree_util.tree_map_with_path(
-            lambda path, x, a=lo, b=hi, pad=pad: (
-                x if jax.tree_util.keystr(path) in names else driver.pad_runs(x[a:b], pad)
-            ),
-            params,
+        p = by_sharing(
+            params, shared, lambda x, a=lo, b=hi, pad=pad: driver.pad_runs(x[a:b], pad), lambda x: x
         )
         keys = driver.pad_runs(jax.numpy.asarray(skeys[lo:hi]), plan.runs_per_program - n_real)
         label = f"[program {k + 1}/{plan.n_programs}]" if plan.n_programs > 1 else ""
