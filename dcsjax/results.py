@@ -205,7 +205,12 @@ def to_dataset(arrays: dict, meta: dict, cfg: dict | None = None):
     """An :class:`xarray.Dataset` from arrays and their description (``meta["dims"]``: the dims
     of every variable; ``meta["coords"]``: which are coordinates; ``var_attrs``, ``attrs``);
     ``cfg`` (a ``config.json``'s content) goes to ``ds.attrs`` (``config`` as JSON text, and
-    each provenance entry)."""
+    each provenance entry).
+
+    [decision] The results' own provenance (written by the process that finished them) wins
+    over ``config.json``'s (written when the run started): a resumed run reports the commit and
+    command that finished it, and an entry that changed on resume is kept as ``started_<key>``
+    (e.g. ``started_git_commit``), so a run whose chunks span commits says so."""
     import xarray as xr
 
     dims = meta["dims"]
@@ -218,7 +223,11 @@ def to_dataset(arrays: dict, meta: dict, cfg: dict | None = None):
     if cfg:
         attrs["config"] = json.dumps(cfg.get("config", cfg))
         for k, v in cfg.get("provenance", {}).items():
-            attrs[k] = v if isinstance(v, str | int | float) else json.dumps(v)
+            v = v if isinstance(v, str | int | float) else json.dumps(v)
+            if k not in attrs:
+                attrs[k] = v
+            elif attrs[k] != v:
+                attrs[f"started_{k}"] = v
     ds.attrs.update(attrs)
     return ds
 

@@ -165,6 +165,30 @@ def test_resume_is_bit_identical(tmp_path):
         run(cfg, b, resume=True)
 
 
+def test_a_resumed_run_reports_the_commit_that_finished_it(tmp_path, monkeypatch):
+    """A run started at one commit and resumed at another: the dataset's ``git_commit`` is the
+    finishing commit (its results were written there), the starting one ``started_git_commit``
+    (from config.json), and an unchanged entry gets no ``started_`` twin."""
+    from experiments.avoidance import api
+
+    real = api.provenance
+
+    def at(commit):
+        return lambda argv: {**real(argv), "git_commit": commit}
+
+    out = tmp_path / "r"
+    monkeypatch.setattr(api, "provenance", at("aaa"))
+    with pytest.raises(A.Stop):
+        A.train(small_cfg(), out, plots=False, log=False, stop_after_chunks=1)
+    monkeypatch.setattr(api, "provenance", at("bbb"))
+    ds = A.train(small_cfg(), out, resume=True, plots=False, log=False)
+    for d in (ds, A.load(out)):
+        assert d.attrs["git_commit"] == "bbb"
+        assert d.attrs["started_git_commit"] == "aaa"
+        assert "started_jax_version" not in d.attrs
+    assert json.loads((out / "config.json").read_text())["provenance"]["git_commit"] == "aaa"
+
+
 def test_training_records_do_not_depend_on_the_chunk_size(tmp_path):
     """Each step's key folds in the run's own step count, so chunks of 60 and of 45 steps
     train the same runs: every per-trial record is bit-identical (evaluations happen after

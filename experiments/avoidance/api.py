@@ -83,10 +83,12 @@ def train(
     say = (lambda m: None) if log is False else (log or (lambda m: print(m, flush=True)))
     with claim(out, resume, overwrite, {"config": cfg}) as odir:
         prov = provenance(argv if argv is not None else [])
+        record = {"config": cfg, "provenance": prov}
         if odir is not None and not resume:
-            R.atomic_write_text(
-                odir / "config.json", json.dumps({"config": cfg, "provenance": prov}, indent=1)
-            )
+            R.atomic_write_text(odir / "config.json", json.dumps(record, indent=1))
+        elif odir is not None and (odir / "config.json").exists():
+            # resumed: the starting process's provenance, as A.load(out) will give it
+            record = {**json.loads((odir / "config.json").read_text()), "config": cfg}
         st = static_of(cfg)
         say(
             f"training {st.n_seeds} seeds x {st.trials} trials ({cfg['sim']['sonar']} sonar) in "
@@ -114,7 +116,7 @@ def train(
 
                 write_plots(odir, cfg, arrays, run, log=say)
             R.atomic_write_text(odir / "rules_seed0.txt", explain(odir, 0) + "\n")
-    ds = R.to_dataset(arrays, meta, {"config": cfg})
+    ds = R.to_dataset(arrays, meta, record)
     return (ds, run["carry"]["agent"]) if return_agents else ds
 
 
