@@ -4,6 +4,7 @@ point of a sweep) from the final evaluation, and realistic vs idealized sonar as
 
     python -m experiments.report runs/p256r runs/p256i runs/sw96 --json runs/report.json
     python -m experiments.report runs/prior_rules runs/prior_pre --versus runs/best128r
+    python -m experiments.report runs/g96_p5 --checks 10   # and the periodic checks
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import sys
 from pathlib import Path
 
 from dcsjax.results import ResultsError
-from dcsjax.validation import ConfigError, check_real
+from dcsjax.validation import ConfigError, check_int, check_real
 from experiments.avoidance.report import GOAL_COLLISIONS, GOAL_SPEED, report
 
 
@@ -43,11 +44,22 @@ def main(argv=None) -> int:
         default=GOAL_COLLISIONS,
         help=f"collisions per 100 m a useful policy has at most (default {GOAL_COLLISIONS})",
     )
+    ap.add_argument(
+        "--checks",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also print up to N periodic checks per condition (evenly spaced, the last always; "
+        "default 0: none)",
+    )
     args = ap.parse_args(argv)
     try:
         check_real("--goal-speed", args.goal_speed, lo=0.0, hi=10.0)
         check_real("--goal-collisions", args.goal_collisions, lo=0.0, hi=1e6)
-        text, record = report(args.runs, args.versus, args.goal_speed, args.goal_collisions)
+        check_int("--checks", args.checks, lo=0, hi=100_000)
+        text, record = report(
+            args.runs, args.versus, args.goal_speed, args.goal_collisions, args.checks
+        )
     except (ConfigError, ResultsError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

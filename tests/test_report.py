@@ -69,11 +69,17 @@ def test_realistic_vs_ideal_effect_and_pairing():
     e = RP.effect(a, b)
     d, lo, hi = e["learned_difference"]
     assert d == pytest.approx(0.5) and lo <= d <= hi
+    # every seed drives 0.2 m/s; useful (<= 5 per 100 m): realistic 4 of 4, idealized 1 of 4
+    assert e["useful_difference"][0] == pytest.approx(0.75)
+    assert e["speed_median_difference"][0] == pytest.approx(0.0)
+    assert e["collisions_median_difference"][0] == pytest.approx(2.5 - 6.5)
+    # a stricter goal moves the useful difference: <= 2 per 100 m, realistic 2 of 4, ideal 0
+    assert RP.effect(a, b, goal_collisions=2.0)["useful_difference"][0] == pytest.approx(0.5)
     assert e["p_fewer_collisions"][0] == 1.0  # every realistic seed collides less
     assert e["seeds_needed_for_learned"] == seeds_needed(test="proportions", p1=0.75, p2=0.25)
     text = RP.markdown([RP.row(*a), RP.row(*b)], [e])
-    assert "r: realistic, progress 5" in text and "+50 points" in text
-    one = RP._pct({"fraction": 1 / 256, "wilson95": list(wilson_interval(1, 256))})
+    assert "r: realistic, progress 5" in text and "+50 points" in text and "+75 points" in text
+    one = RP.pct({"fraction": 1 / 256, "wilson95": list(wilson_interval(1, 256))})
     assert one == "0.4 % [0.1, 2.2]"
 
 
@@ -144,3 +150,45 @@ def test_the_report_compares_only_runs_of_the_references_size(tmp_path, monkeypa
     )
     assert [v["a"]["run"] for v in record["versus"]] == ["rules"]
     assert [r["run"] for r in record["conditions"]] == ["scratch", "rules", "longer"]
+
+
+def test_the_periodic_checks_against_a_hand_computation():
+    ds = _dataset([True, True, False, False], [1.0, 2.0, 3.0, 9.0])
+    # three checks; seed 3 finished its trials before the last one (-1: not counted there)
+    at = np.array([[100, 200, 300], [100, 200, 300], [120, 220, 300], [130, 230, -1]])
+    ds["check_trials"] = (("seed", "check"), at)
+    speed = np.array([[0.1, 0.2, 0.3], [0.05, 0.25, 0.2], [0.2, 0.19, 0.4], [0.3, 0.3, 0.0]])
+    c100 = np.array([[2.0, 4.0, 1.0], [1.0, 6.0, 5.0], [9.0, 1.0, 0.0], [3.0, 3.0, 0.0]])
+    ds["check_speed"] = (("seed", "check"), speed.astype(np.float32))
+    ds["check_collisions_per_100m"] = (("seed", "check"), c100.astype(np.float32))
+    meets = (speed >= 0.1) & (c100 <= 5.0)
+    ds["check_meets"] = (("seed", "check"), meets)
+    cs = RP.row({"run": "x", "sonar": "realistic", "progress": 5.0}, ds)["checks"]
+    assert [c["trials_median"] for c in cs] == [110.0, 210.0, 300.0]
+    assert [c["meets"]["n"] for c in cs] == [4, 4, 3]
+    # check 0: seeds 0 and 3 meet the criterion (seed 1 is slow, seed 2 collides); useful
+    # (>= 0.2 m/s): seed 3 only
+    assert cs[0]["meets"]["k"] == 2 and cs[0]["useful"]["k"] == 1
+    # check 1: seed 1 collides 6 per 100 m, seed 2 drives 0.19 m/s; useful: seeds 0 and 3
+    assert cs[1]["meets"]["k"] == 3 and cs[1]["useful"]["k"] == 2
+    # check 2 over seeds 0-2: all meet, all useful (0.3, 0.2, 0.4 m/s)
+    assert cs[2]["meets"]["k"] == 3 and cs[2]["useful"]["k"] == 3
+    assert cs[2]["speed"] == pytest.approx([0.25, 0.3, 0.35])
+    assert cs[2]["meets"]["wilson95"] == list(wilson_interval(3, 3))
+    text = RP.checks_markdown([RP.row({"run": "x", "sonar": "realistic", "progress": 5.0}, ds)], 2)
+    assert "| 2 (300) | 3 | 100 %" in text and "| 1 (210)" not in text  # checks 0 and 2
+
+
+def test_the_checks_printed_are_evenly_spaced_and_end_at_the_last():
+    assert RP.pick_checks(19, 10) == [0, 2, 4, 6, 8, 10, 12, 14, 16, 18]
+    assert RP.pick_checks(5, 10) == [0, 1, 2, 3, 4]
+    assert RP.pick_checks(101, 3) == [0, 50, 100]
+    assert RP.pick_checks(7, 1) == [6] and RP.pick_checks(7, 0) == []
+
+
+def test_the_command_line_refuses_a_negative_number_of_checks(tmp_path, capsys):
+    from experiments.report import main
+
+    assert main([str(tmp_path), "--checks", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert "--checks = -1" in err and "[0, 100000]" in err

@@ -26,12 +26,19 @@ learned-at-end and useful fractions with bootstrap intervals, the median differe
 whole run's collisions with its interval, the probability that a seed of the condition pays
 fewer collisions than one of the reference, and a Mann-Whitney test.
 
+**The periodic checks** (when the run made them): per check, over the seeds still training at
+it, the median trial count, the fractions meeting the criterion and useful (the goal above, on
+the check's episodes) with Wilson intervals, and the median and quartiles of speed and
+collisions per 100 m; ``python -m experiments.report --checks N`` prints up to ``N`` of them per
+condition (evenly spaced, the last one always), the JSON record holds them all.
+
 Realistic vs idealized, for conditions that differ only in the sonar (same seeds, trials and
-other grid values): the difference of the learned-at-end fractions with a bootstrap interval,
-the probability that a seed of the realistic condition has fewer collisions per 100 m than one
-of the idealized condition (with its interval; 0.5 = no difference), a Mann-Whitney test on
-collisions per 100 m, and the seeds per condition a two-sided test at 5 % would need for 80 %
-power to detect the observed difference in the learned fraction.
+other grid values): the differences of the learned-at-end and useful-at-end fractions and of
+the median speed and collisions per 100 m (mean action, test world), each with a bootstrap
+interval, the probability that a seed of the realistic condition has fewer collisions per
+100 m than one of the idealized condition (with its interval; 0.5 = no difference), a
+Mann-Whitney test on collisions per 100 m, and the seeds per condition a two-sided test at 5 %
+would need for 80 % power to detect the observed difference in the learned fraction.
 """
 
 from __future__ import annotations
@@ -160,17 +167,54 @@ def row(
         out["lasting"] = _frac(t >= 0)
         out["trials_to_lasting_check"] = _q(np.where(t >= 0, t, np.nan))
         out["useful_and_lasting"] = _frac(good & (t >= 0))
+    if "check_trials" in ds:
+        out["checks"] = check_progress(ds, goal_speed, goal_collisions)
     return out
 
 
-def effect(a: tuple[dict, object], b: tuple[dict, object]) -> dict:
+def check_progress(
+    ds, goal_speed: float = GOAL_SPEED, goal_collisions: float = GOAL_COLLISIONS
+) -> list[dict]:
+    """Per periodic check, over the seeds still training at it (``check_trials`` >= 0): the
+    median trial count, the fractions meeting the criterion and useful, speed and collisions
+    per 100 m (see the module docstring)."""
+    at = ds["check_trials"].values
+    out = []
+    for j in range(at.shape[1]):
+        kept = at[:, j] >= 0
+        if not kept.any():
+            continue
+        sp = ds["check_speed"].values[kept, j]
+        c = ds["check_collisions_per_100m"].values[kept, j]
+        out.append(
+            {
+                "check": j,
+                "trials_median": float(np.median(at[kept, j])),
+                "meets": _frac(ds["check_meets"].values[kept, j]),
+                "useful": _frac((sp >= goal_speed) & (c <= goal_collisions)),
+                "speed": _q(sp),
+                "collisions_per_100m": _q(c),
+            }
+        )
+    return out
+
+
+def effect(
+    a: tuple[dict, object],
+    b: tuple[dict, object],
+    goal_speed: float = GOAL_SPEED,
+    goal_collisions: float = GOAL_COLLISIONS,
+) -> dict:
     """Condition ``a`` vs ``b`` (e.g. realistic vs idealized sonar), see the module docstring."""
     (la, da), (lb, db) = a, b
     xa = da["learned_at_end"].values.astype(np.float64)
     xb = db["learned_at_end"].values.astype(np.float64)
     diff = difference_ci(xa, xb, statistic="mean", seed=BOOT_SEED)
+    ua, ub = (useful(d, goal_speed, goal_collisions).astype(np.float64) for d in (da, db))
     ca = da["final_collisions_per_100m"].sel(condition="test_mean").values
     cb = db["final_collisions_per_100m"].sel(condition="test_mean").values
+    sa = da["final_speed"].sel(condition="test_mean").values
+    sb = db["final_speed"].sel(condition="test_mean").values
     fewer = probability_of_improvement(-ca, -cb, seed=BOOT_SEED)
     mw = mann_whitney(ca, cb)
     pa, pb = float(xa.mean()), float(xb.mean())
@@ -179,6 +223,11 @@ def effect(a: tuple[dict, object], b: tuple[dict, object]) -> dict:
         "a": la,
         "b": lb,
         "learned_difference": _est(diff),
+        "useful_difference": _est(difference_ci(ua, ub, statistic="mean", seed=BOOT_SEED)),
+        "speed_median_difference": _est(difference_ci(sa, sb, statistic="median", seed=BOOT_SEED)),
+        "collisions_median_difference": _est(
+            difference_ci(ca, cb, statistic="median", seed=BOOT_SEED)
+        ),
         "p_fewer_collisions": _est(fewer),
         "mann_whitney_p": float(mw.pvalue),
         "seeds_needed_for_learned": need,
@@ -220,7 +269,7 @@ def pairs(conds: list[tuple[dict, object]], dim: str = "sonar", a="realistic", b
     return [(g[a], g[b]) for g in by.values() if a in g and b in g]
 
 
-def _pct(f: dict) -> str:
+def pct(f: dict) -> str:
     """``12 % [8, 17]``; one decimal below 10 % (1 of 256 seeds is 0.4 %, not 0 %)."""
     lo, hi = f["wilson95"]
     nd = 1 if 0 < f["fraction"] < 0.1 or 0 < hi < 0.1 else 0
@@ -256,7 +305,51 @@ def name(label: dict) -> str:
     return ", ".join([out, *rest])
 
 
-def markdown(rows: list[dict], effects: list[dict], versus_rows: list[dict] = ()) -> str:
+def pick_checks(n: int, at_most: int) -> list[int]:
+    """Up to ``at_most`` of ``n`` checks' indices, evenly spaced from the first to the last."""
+    if at_most <= 0 or n == 0:
+        return []
+    if at_most == 1:
+        return [n - 1]
+    return sorted({int(i) for i in np.round(np.linspace(0, n - 1, min(n, at_most)))})
+
+
+def checks_markdown(rows: list[dict], at_most: int = 10) -> str:
+    """The periodic checks of each condition that made them, up to ``at_most`` per condition
+    (:func:`pick_checks`); empty when none did."""
+    body = []
+    for r in rows:
+        cs = r.get("checks") or []
+        for i in pick_checks(len(cs), at_most):
+            c = cs[i]
+            body.append(
+                [
+                    name(r),
+                    f"{c['check']} ({c['trials_median']:,.0f})",
+                    f"{c['meets']['n']}",
+                    pct(c["meets"]),
+                    pct(c["useful"]),
+                    _med(c["speed"]),
+                    _med(c["collisions_per_100m"], "{:.1f}"),
+                ]
+            )
+    if not body:
+        return ""
+    head = [
+        "condition",
+        "check (median trial)",
+        "seeds",
+        "criterion met",
+        "useful",
+        "speed m/s, median [IQR]",
+        "collisions / 100 m, median [IQR]",
+    ]
+    return markdown_table(head, body)
+
+
+def markdown(
+    rows: list[dict], effects: list[dict], versus_rows: list[dict] = (), checks: int = 0
+) -> str:
     head = [
         "condition",
         "seeds × trials",
@@ -277,7 +370,7 @@ def markdown(rows: list[dict], effects: list[dict], versus_rows: list[dict] = ()
         if "lasting" in r:
             q = r["trials_to_lasting_check"]
             tq = "—" if q is None else "/".join(f"{x:.0f}" for x in q)
-            lasting = f"{_pct(r['lasting'])}; {tq}"
+            lasting = f"{pct(r['lasting'])}; {tq}"
         else:
             lasting = "—"
         w = r["wanderer"]
@@ -286,15 +379,15 @@ def markdown(rows: list[dict], effects: list[dict], versus_rows: list[dict] = ()
             [
                 name(r),
                 f"{r['seeds']} × {r['trials']}",
-                _pct(r["learned_at_end"]),
-                _pct(r["learned_sampled"]),
-                _pct(r["useful_at_end"]),
+                pct(r["learned_at_end"]),
+                pct(r["learned_sampled"]),
+                pct(r["useful_at_end"]),
                 lasting,
                 _med(r["speed"]),
                 _med(r["collisions_per_100m"], "{:.1f}"),
                 f"{w['speed'][1]:.2f}, {w['collisions_per_100m'][1]:.1f}",
-                _pct(r["diverged"]),
-                _pct(r["trapped"]),
+                pct(r["diverged"]),
+                pct(r["trapped"]),
                 f"{r['units'][1]:.0f}",
                 f"{t['speed'][1]:.2f}, {t['collisions_per_100m'][1]:.1f}",
             ]
@@ -314,7 +407,7 @@ def markdown(rows: list[dict], effects: list[dict], versus_rows: list[dict] = ()
                 _med(r["collisions_total"], "{:.0f}"),
                 _med(r["collisions_to_first_check"], "{:.0f}"),
                 f"{f['k']} of {f['n']}",
-                _pct(r["useful_and_lasting"]) if "useful_and_lasting" in r else "—",
+                pct(r["useful_and_lasting"]) if "useful_and_lasting" in r else "—",
             ]
         )
     text += "\n\n" + markdown_table(
@@ -327,6 +420,10 @@ def markdown(rows: list[dict], effects: list[dict], versus_rows: list[dict] = ()
         ],
         cost,
     )
+    table = checks_markdown(rows, checks)
+    if table:
+        text += "\n\n*Periodic checks* (mean action, test world, the seeds still training):\n\n"
+        text += table
     if versus_rows:
         lines = []
         for v in versus_rows:
@@ -358,6 +455,9 @@ def markdown(rows: list[dict], effects: list[dict], versus_rows: list[dict] = ()
                 [
                     f"{e['a']['run']} vs {e['b']['run']}, progress {e['a']['progress']:g}",
                     _points(e["learned_difference"]),
+                    _points(e["useful_difference"]),
+                    _interval(e["speed_median_difference"], "{:+.3f}"),
+                    _interval(e["collisions_median_difference"], "{:+.2f}"),
                     _interval(e["p_fewer_collisions"]),
                     f"{e['mann_whitney_p']:.2g}",
                     "—"
@@ -369,6 +469,9 @@ def markdown(rows: list[dict], effects: list[dict], versus_rows: list[dict] = ()
             [
                 "realistic vs idealized",
                 "learned at end: difference (95 % bootstrap)",
+                "useful at end: difference",
+                "speed m/s: median difference",
+                "collisions / 100 m: median difference",
                 "P(fewer collisions / 100 m)",
                 "Mann-Whitney p",
                 "seeds per condition for 80 % power",
@@ -383,9 +486,11 @@ def report(
     versus_path: Path | None = None,
     goal_speed: float = GOAL_SPEED,
     goal_collisions: float = GOAL_COLLISIONS,
+    checks: int = 0,
 ) -> tuple[str, dict]:
     """The Markdown report and its JSON record for the runs and sweeps in ``paths``;
-    ``versus_path``: a run (one condition) every other condition is compared with."""
+    ``versus_path``: a run (one condition) every other condition is compared with;
+    ``checks``: the periodic checks printed per condition (the record holds them all)."""
     goal = dict(goal_speed=goal_speed, goal_collisions=goal_collisions)
     conds = [c for p in paths for c in conditions(Path(p))]
     ref = None
@@ -400,7 +505,7 @@ def report(
         if all(Path(p).resolve() != Path(versus_path).resolve() for p in paths):
             conds = [ref, *conds]
     rows = [row(label, ds, **goal) for label, ds in conds]
-    effects = [effect(a, b) for a, b in pairs(conds)]
+    effects = [effect(a, b, **goal) for a, b in pairs(conds)]
     vs = []
     if ref is not None:
         size = lambda ds: (ds.sizes["seed"], ds.sizes["trial"])  # noqa: E731
@@ -410,4 +515,4 @@ def report(
             versus(c, ref, **goal) for c in conds if c[0] != ref[0] and size(c[1]) == size(ref[1])
         ]
     record = {"conditions": rows, "realistic_vs_ideal": effects, "versus": vs}
-    return markdown(rows, effects, vs), record
+    return markdown(rows, effects, vs, checks), record
