@@ -49,8 +49,8 @@ def main(argv=None) -> int:
         type=int,
         default=0,
         metavar="N",
-        help="also print up to N periodic checks per condition (evenly spaced, the last always; "
-        "default 0: none)",
+        help="also print up to N periodic checks per condition (evenly spaced from the first "
+        "to the last; default 0: none)",
     )
     args = ap.parse_args(argv)
     try:

@@ -77,8 +77,10 @@ def test_realistic_vs_ideal_effect_and_pairing():
     assert RP.effect(a, b, goal_collisions=2.0)["useful_difference"][0] == pytest.approx(0.5)
     assert e["p_fewer_collisions"][0] == 1.0  # every realistic seed collides less
     assert e["seeds_needed_for_learned"] == seeds_needed(test="proportions", p1=0.75, p2=0.25)
+    assert e["seeds_needed_for_useful"] == seeds_needed(test="proportions", p1=1.0, p2=0.25)
     text = RP.markdown([RP.row(*a), RP.row(*b)], [e])
     assert "r: realistic, progress 5" in text and "+50 points" in text and "+75 points" in text
+    assert "| r vs i: realistic vs ideal, progress 5 |" in text
     one = RP.pct({"fraction": 1 / 256, "wilson95": list(wilson_interval(1, 256))})
     assert one == "0.4 % [0.1, 2.2]"
 

@@ -30,7 +30,7 @@ fewer collisions than one of the reference, and a Mann-Whitney test.
 it, the median trial count, the fractions meeting the criterion and useful (the goal above, on
 the check's episodes) with Wilson intervals, and the median and quartiles of speed and
 collisions per 100 m; ``python -m experiments.report --checks N`` prints up to ``N`` of them per
-condition (evenly spaced, the last one always), the JSON record holds them all.
+condition (evenly spaced from the first to the last), the JSON record holds them all.
 
 Realistic vs idealized, for conditions that differ only in the sonar (same seeds, trials and
 other grid values): the differences of the learned-at-end and useful-at-end fractions and of
@@ -38,7 +38,8 @@ the median speed and collisions per 100 m (mean action, test world), each with a
 interval, the probability that a seed of the realistic condition has fewer collisions per
 100 m than one of the idealized condition (with its interval; 0.5 = no difference), a
 Mann-Whitney test on collisions per 100 m, and the seeds per condition a two-sided test at 5 %
-would need for 80 % power to detect the observed difference in the learned fraction.
+would need for 80 % power to detect the observed difference in the learned and in the useful
+fraction.
 """
 
 from __future__ import annotations
@@ -217,8 +218,11 @@ def effect(
     sb = db["final_speed"].sel(condition="test_mean").values
     fewer = probability_of_improvement(-ca, -cb, seed=BOOT_SEED)
     mw = mann_whitney(ca, cb)
-    pa, pb = float(xa.mean()), float(xb.mean())
-    need = seeds_needed(test="proportions", p1=pa, p2=pb) if 0 < abs(pa - pb) else None
+
+    def need(x, y):
+        p1, p2 = float(x.mean()), float(y.mean())
+        return seeds_needed(test="proportions", p1=p1, p2=p2) if p1 != p2 else None
+
     return {
         "a": la,
         "b": lb,
@@ -230,7 +234,8 @@ def effect(
         ),
         "p_fewer_collisions": _est(fewer),
         "mann_whitney_p": float(mw.pvalue),
-        "seeds_needed_for_learned": need,
+        "seeds_needed_for_learned": need(xa, xb),
+        "seeds_needed_for_useful": need(ua, ub),
     }
 
 
@@ -347,6 +352,12 @@ def checks_markdown(rows: list[dict], at_most: int = 10) -> str:
     return markdown_table(head, body)
 
 
+def _pair_name(a: dict, b: dict) -> str:
+    """``run: realistic vs ideal, progress p[, …]`` (``run_a vs run_b: …`` for two runs)."""
+    runs = a["run"] if a["run"] == b["run"] else f"{a['run']} vs {b['run']}"
+    return name({**a, "run": runs, "sonar": f"{a['sonar']} vs {b['sonar']}"})
+
+
 def markdown(
     rows: list[dict], effects: list[dict], versus_rows: list[dict] = (), checks: int = 0
 ) -> str:
@@ -453,16 +464,17 @@ def markdown(
         for e in effects:
             lines.append(
                 [
-                    f"{e['a']['run']} vs {e['b']['run']}, progress {e['a']['progress']:g}",
+                    _pair_name(e["a"], e["b"]),
                     _points(e["learned_difference"]),
                     _points(e["useful_difference"]),
                     _interval(e["speed_median_difference"], "{:+.3f}"),
                     _interval(e["collisions_median_difference"], "{:+.2f}"),
                     _interval(e["p_fewer_collisions"]),
                     f"{e['mann_whitney_p']:.2g}",
-                    "—"
-                    if e["seeds_needed_for_learned"] is None
-                    else str(e["seeds_needed_for_learned"]),
+                    "; ".join(
+                        "—" if e[k] is None else str(e[k])
+                        for k in ("seeds_needed_for_learned", "seeds_needed_for_useful")
+                    ),
                 ]
             )
         text += "\n\n" + markdown_table(
@@ -474,7 +486,7 @@ def markdown(
                 "collisions / 100 m: median difference",
                 "P(fewer collisions / 100 m)",
                 "Mann-Whitney p",
-                "seeds per condition for 80 % power",
+                "seeds per condition for 80 % power: learned; useful",
             ],
             lines,
         )
