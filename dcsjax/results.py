@@ -117,18 +117,26 @@ def read_json_object(path: Path, what: str) -> dict:
     return data
 
 
-def load_arrays(path: Path) -> tuple[dict[str, np.ndarray], dict]:
-    """Load and verify a pair written by :func:`save_arrays` (files without ``meta_sha256``,
-    written before it existed, are verified by the npz checksum alone)."""
-    path = Path(path)
-    npz, js = path.with_suffix(".npz"), path.with_suffix(".json")
-    staged = path.with_suffix(".next.npz")
+def load_meta(path: Path) -> dict:
+    """The verified description ``path.json`` of a pair written by :func:`save_arrays` (its own
+    ``meta_sha256``, where there is one; the arrays are not read)."""
+    js = Path(path).with_suffix(".json")
     if not js.exists():
         raise ResultsError(f"{js} is missing")
     meta = read_json_object(js, "a results description")
     want = meta.pop("meta_sha256", None)
     if want is not None and want != _meta_digest(meta):
         raise ResultsError(f"{js} fails its integrity check (its content was edited or damaged)")
+    return meta
+
+
+def load_arrays(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    """Load and verify a pair written by :func:`save_arrays` (files without ``meta_sha256``,
+    written before it existed, are verified by the npz checksum alone)."""
+    path = Path(path)
+    npz, js = path.with_suffix(".npz"), path.with_suffix(".json")
+    staged = path.with_suffix(".next.npz")
+    meta = load_meta(path)
     data = None
     for f in (npz, staged):  # staged: killed between the commit and the final rename
         if f.exists():

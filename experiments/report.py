@@ -4,7 +4,8 @@ point of a sweep) from the final evaluation, and realistic vs idealized sonar as
 
     python -m experiments.report runs/p256r runs/p256i runs/sw96 --json runs/report.json
     python -m experiments.report runs/prior_rules runs/prior_pre --versus runs/best128r
-    python -m experiments.report runs/g96_p5 --checks 10   # and the periodic checks
+    python -m experiments.report runs/g96 --checks 10   # and the periodic checks
+    python -m experiments.report runs/g96 --interim     # a sweep still running
 """
 
 from __future__ import annotations
@@ -16,7 +17,13 @@ from pathlib import Path
 
 from dcsjax.results import ResultsError
 from dcsjax.validation import ConfigError, check_int, check_real
-from experiments.avoidance.report import GOAL_COLLISIONS, GOAL_SPEED, report
+from experiments.avoidance.report import (
+    GOAL_COLLISIONS,
+    GOAL_SPEED,
+    interim,
+    interim_markdown,
+    report,
+)
 
 
 def main(argv=None) -> int:
@@ -52,14 +59,27 @@ def main(argv=None) -> int:
         help="also print up to N periodic checks per condition (evenly spaced from the first "
         "to the last; default 0: none)",
     )
+    ap.add_argument(
+        "--interim",
+        action="store_true",
+        help="report runs and sweeps that have not finished (still running, or stopped to be "
+        "resumed) from their checkpoints: trials done and the periodic checks so far "
+        "(up to --checks of them per condition, 10 if not given)",
+    )
     args = ap.parse_args(argv)
     try:
         check_real("--goal-speed", args.goal_speed, lo=0.0, hi=10.0)
         check_real("--goal-collisions", args.goal_collisions, lo=0.0, hi=1e6)
         check_int("--checks", args.checks, lo=0, hi=100_000)
-        text, record = report(
-            args.runs, args.versus, args.goal_speed, args.goal_collisions, args.checks
-        )
+        if args.interim:
+            if args.versus is not None:
+                raise ConfigError("--versus compares final evaluations: not with --interim")
+            rows = [r for p in args.runs for r in interim(p, args.goal_speed, args.goal_collisions)]
+            text, record = interim_markdown(rows, args.checks or 10), {"interim": rows}
+        else:
+            text, record = report(
+                args.runs, args.versus, args.goal_speed, args.goal_collisions, args.checks
+            )
     except (ConfigError, ResultsError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -194,3 +194,109 @@ def test_the_command_line_refuses_a_negative_number_of_checks(tmp_path, capsys):
     assert main([str(tmp_path), "--checks", "-1"]) == 2
     err = capsys.readouterr().err
     assert "--checks = -1" in err and "[0, 100000]" in err
+
+
+def _interim_dir(tmp_path, programs):
+    """A sweep directory that has not finished: progress {0, 10} x 2 seeds, its runs in
+    ``programs`` (checkpoint name -> evals) as the sweep writes them."""
+    import json
+
+    from dcsjax.results import save_arrays
+
+    base = {
+        "run": {"trials": 100, "seeds": 2},
+        "sim": {"sonar": "realistic"},
+        "reward": {"progress": 0.0},
+        "controller": {"init": "eq16"},
+    }
+    axes = [{"name": "progress", "key": "reward.progress", "values": [0.0, 10.0]}]
+    d = tmp_path / "sw"
+    d.mkdir()
+    rec = {"config": base, "sweep": {"axes": axes, "n_points": 2, "points": [0, 1]}}
+    (d / "config.json").write_text(json.dumps(rec))
+    for name, (chunk, evals) in programs.items():
+        save_arrays(d / name, {"leaf_0000": np.zeros(1)}, {"chunk": chunk, "evals": evals})
+    return d
+
+
+def _ev(trials, speed=None, c100=None):
+    e = {"trials": trials, "meets": [False] * len(trials)}
+    if speed is not None:
+        meets = [s >= 0.1 and c <= 5.0 for s, c in zip(speed, c100)]
+        e["check"] = {"speed": speed, "collisions_per_100m": c100, "meets": meets}
+    return e
+
+
+def test_an_unfinished_sweep_is_reported_from_its_checkpoints(tmp_path, capsys):
+    # two programs: runs 0-2 (progress 0 seeds 0, 1; progress 10 seed 0) and run 3 (progress
+    # 10 seed 1); a plain evaluation, then checks; run 2 has finished its 100 trials before the
+    # second check of its program, so that check does not count for it
+    d = _interim_dir(
+        tmp_path,
+        {
+            "checkpoint-0": (
+                7,
+                [
+                    _ev([10, 12, 20]),
+                    _ev([30, 40, 60], [0.05, 0.3, 0.25], [1.0, 2.0, 9.0]),
+                    _ev([50, 70, 100], [0.2, 0.3, 0.4], [6.0, 1.0, 1.0]),
+                    _ev([80, 90, 100], [0.3, 0.3, 0.0], [1.0, 1.0, 0.0]),
+                ],
+            ),
+            "checkpoint-1": (2, [_ev([5]), _ev([20], [0.5], [0.5])]),
+        },
+    )
+    rows = RP.interim(d)
+    assert [(r["progress"], r["seeds"]) for r in rows] == [(0.0, 2), (10.0, 2)]
+    assert rows[0]["trials_done"] == [80.0, 85.0, 90.0] and rows[0]["chunk"] == 7
+    c0, c1 = rows[0]["checks"], rows[1]["checks"]
+    # progress 0: check 0 -- seed 0 too slow (0.05), seed 1 useful; check 1 -- seed 0 collides
+    # 6 per 100 m, seed 1 useful; check 2 -- both useful
+    assert [c["meets"]["k"] for c in c0] == [1, 1, 2]
+    assert [c["useful"]["k"] for c in c0] == [1, 1, 2]
+    assert c0[0]["trials_median"] == 35.0
+    # progress 10: run 2 (check 0 collides 9 per 100 m; check 1 at trial 100 useful; its third
+    # check is after its last counted evaluation) and run 3 (one check, useful)
+    assert [c["meets"]["n"] for c in c1] == [2, 1]
+    assert [c["useful"]["k"] for c in c1] == [1, 1]
+    assert c1[0]["trials_median"] == 40.0 and c1[0]["speed"][1] == pytest.approx(0.375)
+
+    from experiments.report import main
+
+    assert main([str(d), "--interim", "--checks", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "sw: realistic, progress 10 | 2 | 20/60/100 of 100 | 7 |" in out
+    # two of progress 0's three checks: the first and the last
+    assert "| sw: realistic, progress 0 | 2 (85) |" in out
+    assert "| sw: realistic, progress 0 | 1 (" not in out
+    assert main([str(d), "--interim", "--versus", str(d)]) == 2
+    assert "--versus" in capsys.readouterr().err
+    assert main([str(d)]) == 2  # no results yet: the report proper refuses it, naming --interim
+    assert "--interim" in capsys.readouterr().err
+
+
+def test_an_unfinished_plain_run_is_one_condition(tmp_path):
+    import json
+
+    from dcsjax.results import save_arrays
+
+    d = tmp_path / "run"
+    d.mkdir()
+    base = {
+        "run": {"trials": 50, "seeds": 3},
+        "sim": {"sonar": "ideal"},
+        "reward": {"progress": 20.0},
+        "controller": {"init": "rules"},
+    }
+    (d / "config.json").write_text(json.dumps({"config": base}))
+    evals = [_ev([10, 20, 50], [0.25, 0.1, 0.3], [1.0, 1.0, 8.0])]
+    save_arrays(d / "checkpoint", {"leaf_0000": np.zeros(1)}, {"chunk": 4, "evals": evals})
+    (r,) = RP.interim(d)
+    assert RP.name(r) == "run: ideal, progress 20, rules" and r["seeds"] == 3
+    assert r["checks"][0]["meets"]["k"] == 2 and r["checks"][0]["useful"]["k"] == 1
+
+
+def test_a_sweep_whose_second_program_has_not_started_reports_the_first(tmp_path):
+    d = _interim_dir(tmp_path, {"checkpoint-0": (1, [_ev([30, 40], [0.3, 0.3], [1.0, 1.0])])})
+    (r,) = RP.interim(d)
+    assert r["progress"] == 0.0 and r["checks"][0]["useful"]["k"] == 2

@@ -84,6 +84,93 @@ def conditions(path: Path) -> list[tuple[dict, object]]:
     return out
 
 
+def interim(
+    path: Path, goal_speed: float = GOAL_SPEED, goal_collisions: float = GOAL_COLLISIONS
+) -> list[dict]:
+    """Per condition of a run or sweep that has not finished (still running, or stopped to be
+    resumed), from its ``config.json`` and its checkpoints: the trials done so far (min,
+    median, max over seeds), the last chunk, and the periodic checks so far
+    (:func:`check_progress`; ``evaluation.check_episodes`` > 0). The final evaluation comes
+    only with the results; a sweep split into programs run one after the other has checks
+    only for the programs that have started."""
+    import xarray as xr
+
+    from dcsjax.results import ResultsError, load_meta, read_json_object
+    from experiments.avoidance.summary import check_table, eval_table
+
+    path = Path(path)
+    if not (path / "config.json").exists():
+        raise ResultsError(f"{path} holds no config.json: not a run or sweep directory")
+    rec = read_json_object(path / "config.json", "a run's configuration")
+    base = rec["config"]
+    trials = int(base["run"]["trials"])
+    sweep = rec.get("sweep")
+    if sweep is None:
+        points, names = [{}], ["checkpoint"]
+    else:
+        combos = list(itertools.product(*(a["values"] for a in sweep["axes"])))
+        points = [
+            {a["name"]: (a["key"], v) for a, v in zip(sweep["axes"], combos[g])}
+            for g in sweep["points"]
+        ]
+        # one program: "checkpoint"; several: "checkpoint-<k>", in program order
+        names = sorted(
+            (f.stem for f in path.glob("checkpoint*.json")),
+            key=lambda n: int(n.rsplit("-", 1)[1]) if "-" in n else -1,
+        )
+    metas = [load_meta(path / n) for n in names if (path / f"{n}.json").exists()]
+    if not metas:
+        raise ResultsError(f"{path} holds no checkpoint yet")
+    # the programs cover the runs in order (point-major, seed-minor); a program not started
+    # yet has no checkpoint
+    tables, done, chunks = [], [], []
+    for m in metas:
+        n = len(m["evals"][0]["trials"]) if m["evals"] else 0
+        if n == 0:
+            continue
+        at, keep, _ = eval_table(m["evals"], n, trials)
+        tables.append(check_table(m["evals"], at, keep))
+        done.append(at[:, -1])
+        chunks.append(int(m["chunk"]))
+    if not tables:
+        raise ResultsError(f"{path}: its checkpoints hold no evaluation yet")
+    width = max(t["check_trials"].shape[1] for t in tables)
+    from dcsjax.results import pad_last_axis
+
+    table = {k: np.concatenate([pad_last_axis(t[k], width) for t in tables]) for k in tables[0]}
+    done = np.concatenate(done)
+    seeds = int(base["run"]["seeds"])
+    out = []
+    for g, point in enumerate(points):
+        rows = slice(g * seeds, (g + 1) * seeds)
+        if rows.start >= done.size:
+            break
+        cfg = json.loads(json.dumps(base))
+        for key, v in point.values():
+            section, k = key.split(".")
+            cfg[section][k] = v
+        label = {
+            "run": path.name,
+            "sonar": cfg["sim"]["sonar"],
+            "progress": cfg["reward"]["progress"],
+            "init": cfg["controller"].get("init", "eq16"),
+            **{name: v for name, (_, v) in point.items()},
+        }
+        ds = xr.Dataset({k: (("seed", "check"), x[rows]) for k, x in table.items()})
+        out.append(
+            {
+                **label,
+                "label": dict(label),
+                "seeds": int(ds.sizes["seed"]),
+                "trials": trials,
+                "trials_done": np.percentile(done[rows], [0, 50, 100]).tolist(),
+                "chunk": max(chunks),
+                "checks": check_progress(ds, goal_speed, goal_collisions),
+            }
+        )
+    return out
+
+
 def _est(e) -> list[float]:
     """``[value, low, high]`` of a :class:`dcsjax.stats` estimate with its interval."""
     return [float(e.value), float(e.low), float(e.high)]
@@ -350,6 +437,31 @@ def checks_markdown(rows: list[dict], at_most: int = 10) -> str:
         "collisions / 100 m, median [IQR]",
     ]
     return markdown_table(head, body)
+
+
+def interim_markdown(rows: list[dict], at_most: int = 10) -> str:
+    """The trials done and up to ``at_most`` periodic checks per condition of :func:`interim`'s
+    rows."""
+    body = [
+        [
+            name(r),
+            f"{r['seeds']}",
+            "/".join(f"{x:,.0f}" for x in r["trials_done"]) + f" of {r['trials']:,}",
+            f"{r['chunk']}",
+        ]
+        for r in rows
+    ]
+    text = "*Interim* (not finished: no final evaluation yet; from the checkpoints):\n\n"
+    text += markdown_table(
+        ["condition", "seeds", "trials done (min/median/max)", "last chunk"], body
+    )
+    table = checks_markdown(rows, at_most)
+    text += "\n\n" + (
+        "*Periodic checks so far* (mean action, test world, the seeds still training):\n\n" + table
+        if table
+        else "No periodic checks (evaluation.check_episodes = 0)."
+    )
+    return text
 
 
 def _pair_name(a: dict, b: dict) -> str:

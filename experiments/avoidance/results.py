@@ -34,9 +34,15 @@ def _result_dirs(path) -> list[Path]:
         return [path]
     parts = sorted(path.glob("part-*-of-*"))
     if not parts:
+        running = any(path.glob("checkpoint*.json"))
         raise ResultsError(
             f"{path} holds no results (no results.npz, no part-I-of-N/ directories); "
-            "did the run finish?"
+            + (
+                "it has a checkpoint: a run in progress or stopped (`python -m experiments.report "
+                f"{path} --interim` reports its periodic checks so far; resume it with --resume)"
+                if running
+                else "did the run finish?"
+            )
         )
     return parts
 

@@ -99,6 +99,21 @@ def final_arrays(run: dict, cfg: dict, arrays: dict, dims: dict, summary: dict) 
     }
 
 
+def check_table(evals: list[dict], at: np.ndarray, keep: np.ndarray) -> dict[str, np.ndarray]:
+    """The periodic checks among ``evals`` per run (``at``, ``keep``: :func:`eval_table`):
+    ``check_trials`` (-1 where the run had finished its trials before that check),
+    ``check_speed``, ``check_collisions_per_100m`` and ``check_meets`` (NaN / False there),
+    each ``(run, check)``."""
+    cols = [i for i, e in enumerate(evals) if "check" in e]
+    n = at.shape[0]
+    kept = keep[:, cols]
+    out = {"check_trials": np.where(kept, at[:, cols], -1)}
+    for k in ("speed", "collisions_per_100m", "meets"):
+        x = np.array([evals[i]["check"][k] for i in cols]).T.reshape(n, len(cols))
+        out[f"check_{k}"] = np.where(kept, x, pad_last_axis(x[:, :0], 1))
+    return out
+
+
 def _check_arrays(c, evals, at, keep, arrays: dict, dims: dict, summary: dict) -> None:
     """The periodic checks (``evaluation.check_episodes``; dims ``seed, check``) and early
     stopping: per seed the trial count at the first check that met the criterion, at the first
@@ -108,10 +123,7 @@ def _check_arrays(c, evals, at, keep, arrays: dict, dims: dict, summary: dict) -
     kept = keep[:, cols]
     arrays["check"] = np.arange(len(cols))
     dims["check"] = ["check"]
-    arrays["check_trials"] = np.where(kept, at[:, cols], -1)
-    for k in ("speed", "collisions_per_100m", "meets"):
-        x = np.array([evals[i]["check"][k] for i in cols]).T.reshape(n, len(cols))
-        arrays[f"check_{k}"] = np.where(kept, x, pad_last_axis(x[:, :0], 1))
+    arrays.update(check_table(evals, at, keep))
     meets = arrays["check_meets"].astype(bool)
     # a lasting pass: this kept check and every later kept one meet the criterion
     lasting = np.flip(np.cumprod(np.flip(meets | ~kept, 1), 1), 1).astype(bool) & kept
@@ -142,7 +154,7 @@ def _check_arrays(c, evals, at, keep, arrays: dict, dims: dict, summary: dict) -
     }
 
 
-def _eval_table(evals: list[dict], n_seeds: int, trials: int):
+def eval_table(evals: list[dict], n_seeds: int, trials: int):
     """``(eval_trials[seed, eval], keep[seed, eval], last[seed])``: the trial counts at each
     evaluation, which evaluations count for each run, and each run's last counted one."""
     n_e = len(evals)
@@ -160,7 +172,7 @@ def criterion_counts(evals: list[dict], trials: int) -> tuple[int, int]:
     if not evals or "meets" not in evals[0]:
         return 0, 0
     n = len(evals[0]["trials"])
-    _, keep, last = _eval_table(evals, n, trials)
+    _, keep, last = eval_table(evals, n, trials)
     meets = np.array([e["meets"] for e in evals], bool).T.reshape(n, len(evals)) & keep
     return int(meets[np.arange(n), last].sum()), int(meets.any(1).sum())
 
@@ -183,7 +195,7 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
     arrays["eval"] = np.arange(n_e)
     for k in ("seed", "trial", "eval"):
         dims[k] = [k]
-    at, keep, last = _eval_table(evals, n, trials)
+    at, keep, last = eval_table(evals, n, trials)
     arrays["eval_trials"] = np.where(keep, at, -1)
     dims["eval_trials"] = ["seed", "eval"]
     for k in ev_keys:
