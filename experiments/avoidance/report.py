@@ -44,6 +44,7 @@ fraction.
 
 from __future__ import annotations
 
+import copy
 import itertools
 import json
 from pathlib import Path
@@ -72,16 +73,23 @@ def conditions(path: Path) -> list[tuple[dict, object]]:
     """``[(label, dataset with dims (seed, …))]``: one entry for a run, one per grid point for
     a sweep (its grid coordinates in the label)."""
     ds = load(path)
-    cfg = json.loads(ds.attrs["config"])
-    base = {"run": Path(path).name, "sonar": cfg["sim"]["sonar"]}
-    base["progress"] = cfg["reward"]["progress"]
-    base["init"] = cfg["controller"].get("init", "eq16")
+    base = _label(Path(path).name, json.loads(ds.attrs["config"]))
     grid = [d for d in ds["learned_at_end"].dims if d != "seed"]
     out = []
     for values in itertools.product(*(ds[d].values.tolist() for d in grid)):
         sel = dict(zip(grid, values))
         out.append(({**base, **sel}, ds.sel(sel) if sel else ds))
     return out
+
+
+def _label(run: str, cfg: dict) -> dict:
+    """A condition's label before its grid values: the run's name, sonar, progress, init."""
+    return {
+        "run": run,
+        "sonar": cfg["sim"]["sonar"],
+        "progress": cfg["reward"]["progress"],
+        "init": cfg["controller"].get("init", "eq16"),
+    }
 
 
 def interim(
@@ -95,7 +103,7 @@ def interim(
     only for the programs that have started."""
     import xarray as xr
 
-    from dcsjax.results import ResultsError, load_meta, read_json_object
+    from dcsjax.results import ResultsError, load_meta, pad_last_axis, read_json_object
     from experiments.avoidance.summary import check_table, eval_table
 
     path = Path(path)
@@ -135,8 +143,6 @@ def interim(
     if not tables:
         raise ResultsError(f"{path}: its checkpoints hold no evaluation yet")
     width = max(t["check_trials"].shape[1] for t in tables)
-    from dcsjax.results import pad_last_axis
-
     table = {k: np.concatenate([pad_last_axis(t[k], width) for t in tables]) for k in tables[0]}
     done = np.concatenate(done)
     seeds = int(base["run"]["seeds"])
@@ -145,17 +151,11 @@ def interim(
         rows = slice(g * seeds, (g + 1) * seeds)
         if rows.start >= done.size:
             break
-        cfg = json.loads(json.dumps(base))
+        cfg = copy.deepcopy(base)
         for key, v in point.values():
             section, k = key.split(".")
             cfg[section][k] = v
-        label = {
-            "run": path.name,
-            "sonar": cfg["sim"]["sonar"],
-            "progress": cfg["reward"]["progress"],
-            "init": cfg["controller"].get("init", "eq16"),
-            **{name: v for name, (_, v) in point.items()},
-        }
+        label = {**_label(path.name, cfg), **{a: v for a, (_, v) in point.items()}}
         ds = xr.Dataset({k: (("seed", "check"), x[rows]) for k, x in table.items()})
         out.append(
             {
