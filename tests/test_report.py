@@ -202,13 +202,10 @@ def _interim_dir(tmp_path, programs):
     import json
 
     from dcsjax.results import save_arrays
+    from experiments.avoidance.config import resolve_config
 
-    base = {
-        "run": {"trials": 100, "seeds": 2},
-        "sim": {"sonar": "realistic"},
-        "reward": {"progress": 0.0},
-        "controller": {"init": "eq16"},
-    }
+    # a whole configuration, as the sweep writes it (the report builds the grid's points from it)
+    base = resolve_config(sets=["run.trials=100", "run.seeds=2", "reward.progress=0.0"])
     axes = [{"name": "progress", "key": "reward.progress", "values": [0.0, 10.0]}]
     d = tmp_path / "sw"
     d.mkdir()

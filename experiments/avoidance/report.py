@@ -44,7 +44,6 @@ fraction.
 
 from __future__ import annotations
 
-import copy
 import itertools
 import json
 from pathlib import Path
@@ -104,22 +103,27 @@ def interim(
     import xarray as xr
 
     from dcsjax.results import ResultsError, load_meta, pad_last_axis, read_json_object
+    from experiments.avoidance.config import with_defaults
+    from experiments.avoidance.grid import Axis, grid_configs
     from experiments.avoidance.summary import check_table, eval_table
 
     path = Path(path)
     if not (path / "config.json").exists():
         raise ResultsError(f"{path} holds no config.json: not a run or sweep directory")
     rec = read_json_object(path / "config.json", "a run's configuration")
-    base = rec["config"]
+    base = with_defaults(rec["config"])  # an older run's: the keys added since at their defaults
     trials = int(base["run"]["trials"])
     sweep = rec.get("sweep")
     if sweep is None:
-        points, names = [{}], ["checkpoint"]
+        cfgs, names = [(base, {})], ["checkpoint"]
     else:
-        combos = list(itertools.product(*(a["values"] for a in sweep["axes"])))
-        points = [
-            {a["name"]: (a["key"], v) for a, v in zip(sweep["axes"], combos[g])}
-            for g in sweep["points"]
+        # the sweep's own grid: the same configurations, in the same order, as it ran
+        axes = [
+            Axis(a["name"], *a["key"].split("."), values=tuple(a["values"])) for a in sweep["axes"]
+        ]
+        grid = grid_configs(base, axes)
+        cfgs = [
+            (grid[g], {a.name: grid[g][a.section][a.key] for a in axes}) for g in sweep["points"]
         ]
         # one program: "checkpoint"; several: "checkpoint-<k>", in program order
         names = sorted(
@@ -147,15 +151,11 @@ def interim(
     done = np.concatenate(done)
     seeds = int(base["run"]["seeds"])
     out = []
-    for g, point in enumerate(points):
+    for g, (cfg, point) in enumerate(cfgs):
         rows = slice(g * seeds, (g + 1) * seeds)
         if rows.start >= done.size:
             break
-        cfg = copy.deepcopy(base)
-        for key, v in point.values():
-            section, k = key.split(".")
-            cfg[section][k] = v
-        label = {**_label(path.name, cfg), **{a: v for a, (_, v) in point.items()}}
+        label = {**_label(path.name, cfg), **point}
         ds = xr.Dataset({k: (("seed", "check"), x[rows]) for k, x in table.items()})
         out.append(
             {

@@ -118,12 +118,11 @@ def _check_arrays(c, evals, at, keep, arrays: dict, dims: dict, summary: dict) -
     """The periodic checks (``evaluation.check_episodes``; dims ``seed, check``) and early
     stopping: per seed the trial count at the first check that met the criterion, at the first
     check from which every later one met it (a lasting policy), and whether it stopped early."""
-    cols = [i for i, e in enumerate(evals) if "check" in e]
-    n = at.shape[0]
-    kept = keep[:, cols]
-    arrays["check"] = np.arange(len(cols))
-    dims["check"] = ["check"]
     arrays.update(check_table(evals, at, keep))
+    n, n_checks = arrays["check_trials"].shape
+    kept = arrays["check_trials"] >= 0  # -1 marks a check after the run had finished
+    arrays["check"] = np.arange(n_checks)
+    dims["check"] = ["check"]
     meets = arrays["check_meets"].astype(bool)
     # a lasting pass: this kept check and every later kept one meet the criterion
     lasting = np.flip(np.cumprod(np.flip(meets | ~kept, 1), 1), 1).astype(bool) & kept
@@ -144,7 +143,7 @@ def _check_arrays(c, evals, at, keep, arrays: dict, dims: dict, summary: dict) -
 
     k_stop = int(stopped.sum())
     summary["checks"] = {
-        "number": len(cols),
+        "number": n_checks,
         "fraction_met_at_a_check": float((arrays["trials_to_first_check"] >= 0).mean()),
         "trials_to_first_check_quartiles": quartiles(arrays["trials_to_first_check"]),
         "fraction_lasting": float((arrays["trials_to_lasting_check"] >= 0).mean()),
