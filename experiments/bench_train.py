@@ -11,6 +11,8 @@ reinforcement + trial records), JAX against a plain NumPy loop for one seed. Pri
                                       # the full wall cast against per-robot culling
     python -m experiments.bench_train --seeds 96 --grid sonar=realistic,ideal --ab
                                       # a sweep's step: per-run parameters against shared ones
+    python -m experiments.bench_train --seeds 1024 --steps 1000 --repeats 6 --n-max 25,50,100,200
+                                      # the step's cost against the network capacity
 
 What is timed, and what each number of the JSON means: :mod:`experiments.avoidance.bench` (the
 training step at each seed count, compilations, state size, the NumPy comparison, end to end)
@@ -28,6 +30,7 @@ from pathlib import Path
 
 from experiments.avoidance.bench import (
     bench_ab,
+    bench_capacity,
     bench_jax,
     bench_numpy,
     bench_sweep_ab,
@@ -122,6 +125,14 @@ def parse_args(argv):
         "point changes shared by all runs (B)",
     )
     ap.add_argument(
+        "--n-max",
+        default=None,
+        metavar="N1,N2,...",
+        help="instead of the table: time the step at each of these network capacities "
+        "(controller.n_max) at every --seeds count, chunks in alternating rounds in this "
+        "process, and fit a fixed cost plus a cost per unit slot (one device)",
+    )
+    ap.add_argument(
         "--end-to-end",
         action="store_true",
         help="also time python -m experiments.avoidance (subprocess)",
@@ -192,6 +203,28 @@ def parse_args(argv):
         ap.error(
             "--ab compares against --lateral/--max-degree/--cull-slots: give at least one of them"
         )
+    args.n_max_list = None
+    if args.n_max is not None:
+        try:
+            args.n_max_list = [int(v) for v in args.n_max.split(",") if v.strip()]
+        except ValueError:
+            ap.error(f"--n-max {args.n_max!r}: expected comma-separated integers, e.g. 50,100")
+        if not args.n_max_list or len(set(args.n_max_list)) != len(args.n_max_list):
+            ap.error(f"--n-max {args.n_max!r}: give distinct capacities, e.g. 25,50,100")
+        if args.ab or args.grid:
+            ap.error("--n-max is a scan of its own: leave out --ab and --grid")
+        if args.devices > 1:
+            ap.error("--n-max runs on one device: leave out --devices")
+        if any(s.split("=", 1)[0].strip() in ("controller.n_max", "n_max") for s in args.set):
+            ap.error("--n-max sets controller.n_max itself: leave it out of --set")
+        from dcsjax.validation import ConfigError
+        from experiments.avoidance.config import resolve_config
+
+        for v in args.n_max_list:  # the config's own range check, before anything compiles
+            try:
+                resolve_config(None, [f"controller.n_max={v}"])
+            except ConfigError as e:
+                ap.error(f"--n-max: {e}")
     if args.ab and args.devices > 1:
         ap.error("--ab runs on one device: leave out --devices")
     for name in ("steps", "repeats", "profile_batch", "profile_steps", "profile_warmup"):
@@ -237,11 +270,25 @@ def main(argv=None) -> dict:
             )
             for n in args.seed_list
         ]
-    if args.numpy_steps and not args.ab:
+    if args.n_max_list:
+        out["capacity"] = [
+            bench_capacity(
+                n,
+                args.steps or default_steps(n),
+                args.repeats,
+                args.trials,
+                args.n_max_list,
+                sets,
+                log,
+            )
+            for n in args.seed_list
+        ]
+    scan = args.ab or bool(args.n_max_list)
+    if args.numpy_steps and not scan:
         log(f"NumPy reference: {args.numpy_steps} steps of one seed")
         out["numpy_one_seed"] = bench_numpy(args.numpy_steps, args.trials, sets)
     rows = []
-    for n in [] if args.ab else args.seed_list:
+    for n in [] if scan else args.seed_list:
         steps = args.steps or default_steps(n)
         row = bench_jax(n, steps, args.repeats, args.trials, sets, log, args.devices)
         if args.numpy_steps:

@@ -125,3 +125,52 @@ def test_small_benchmark_reports_consistent_numbers(tmp_path):
     assert m["command"].startswith("python -m experiments.bench_train --seeds 2 --steps 50")
     assert 0 < row["trial_ends_per_agent_step"] < 1
     assert np.isfinite(row["compile_estimate_s"])
+
+
+def test_capacity_scan_argument_errors(capsys):
+    """``--n-max`` is checked before anything compiles, with the config's own range."""
+    args = B.parse_args(["--seeds", "8", "--n-max", "25,50"])
+    assert args.n_max_list == [25, 50]
+    for argv, msg in (
+        (["--n-max", "0"], "n_max = 0 is out of range: must be an integer in [1, 100000]"),
+        (["--n-max", "10,x"], "expected comma-separated integers"),
+        (["--n-max", "10,10"], "give distinct capacities"),
+        (["--n-max", "10", "--set", "controller.n_max=5"], "leave it out of --set"),
+        (["--n-max", "10", "--ab", "--lateral", "lists"], "leave out --ab and --grid"),
+    ):
+        with pytest.raises(SystemExit) as e:
+            B.parse_args(argv)
+        assert e.value.code == 2 and msg in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_capacity_scan_times_each_capacity_and_fits_a_line():
+    seeds, steps = 2, 20
+    out = B.main(
+        ["--seeds", str(seeds), "--steps", str(steps), "--repeats", "2", "--trials", "5"]
+        + ["--n-max", "4,8", "--quiet"]
+    )
+    assert "jax" not in out and "numpy_one_seed" not in out  # a scan instead of the table
+    (scan,) = out["capacity"]
+    r4, r8 = scan["rows"]
+    assert (r4["n_max"], r8["n_max"]) == (4, 8)
+    for r in (r4, r8):
+        assert len(r["seconds"]) == 2 and r["seconds_median"] == statistics.median(r["seconds"])
+        assert r["ns_per_agent_step"] == pytest.approx(r["seconds_median"] / (seeds * steps) * 1e9)
+        assert r["agent_steps_per_s"] == pytest.approx(1e9 / r["ns_per_agent_step"])
+        # the dense lateral matrix: n_max^2 float32 per seed
+        assert r["lateral_bytes_per_seed"] == 4 * r["n_max"] ** 2
+        assert 1 <= r["units_mean_at_end"] <= r["n_max"]
+    # every other per-unit array of the agent, counted by hand: centers 8 x f32, active (bool),
+    # resource, mu (2), sigma (2), value, eligibility trace, previous activations (f32 each)
+    per_slot = 8 * 4 + 1 + 4 + 2 * 4 + 2 * 4 + 4 + 4 + 4
+    assert r8["agent_bytes_per_seed"] - r4["agent_bytes_per_seed"] == (
+        per_slot * (8 - 4) + 4 * (8 * 8 - 4 * 4)
+    )
+    # two capacities: the fitted line passes through both medians
+    fit = scan["fit"]
+    for r in (r4, r8):
+        assert fit["fixed_ns"] + fit["ns_per_unit_slot"] * r["n_max"] == pytest.approx(
+            r["ns_per_agent_step"], rel=1e-6
+        )
+    assert fit["max_abs_residual_ns"] < 1e-6 * r8["ns_per_agent_step"]

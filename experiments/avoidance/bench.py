@@ -36,6 +36,10 @@ compiled in one process and their chunks timed in alternation (``AB``, then ``BA
 program continues from its own carry), so both see the same machine load;
 ``speedup_b_over_a`` is the median over the pairs of ``seconds_a / seconds_b``.
 
+**Capacity** (``--n-max 25,50,100,200``, :func:`bench_capacity`): the same step at several
+network capacities, compiled side by side and timed in alternating rounds, with a straight
+line fitted through the medians: a fixed cost per agent-step and a cost per unit slot.
+
 **End to end** (``--end-to-end``): ``python -m experiments.avoidance --seeds 256 --trials 1000
 --no-plots --out <tmp>`` (evaluation as default) in a subprocess; its wall time (imports,
 compile, training, evaluations, result files) and its own summary's ``wall_seconds``.
@@ -339,10 +343,11 @@ def _side(st, params, skeys) -> dict:
     return side
 
 
-def _alternate(sides: dict, row: dict, n_steps: int, repeats: int, log) -> dict:
-    """Time ``repeats`` alternating pairs of chunks of ``sides["a"]`` and ``sides["b"]`` after
-    one warm-up call of each; ``row`` is extended with the timings and returned."""
-    n_seeds = row["seeds"]
+def _rounds(sides: dict, repeats: int) -> dict:
+    """One warm-up (compiling) chunk of every side, then ``repeats`` rounds of one chunk per
+    side, in the sides' order on even rounds and reversed on odd ones (AB, BA, AB, ... for
+    two), so that all sides see the same machine load; each side continues from its own carry
+    and collects its timings in ``side["times"]``. Returns the warm-up calls' seconds."""
 
     def chunk(side, i):
         t0 = time.perf_counter()
@@ -360,9 +365,18 @@ def _alternate(sides: dict, row: dict, n_steps: int, repeats: int, log) -> dict:
         return time.perf_counter() - t0
 
     first = {name: chunk(side, 0) for name, side in sides.items()}
+    names = list(sides)
     for r in range(repeats):
-        for name in "ab" if r % 2 == 0 else "ba":
+        for name in names if r % 2 == 0 else names[::-1]:
             sides[name]["times"].append(chunk(sides[name], 1 + r))
+    return first
+
+
+def _alternate(sides: dict, row: dict, n_steps: int, repeats: int, log) -> dict:
+    """Time ``repeats`` alternating pairs of chunks of ``sides["a"]`` and ``sides["b"]`` after
+    one warm-up call of each; ``row`` is extended with the timings and returned."""
+    n_seeds = row["seeds"]
+    first = _rounds(sides, repeats)
     ta, tb = sides["a"]["times"], sides["b"]["times"]
     row = {
         **row,
@@ -403,6 +417,71 @@ def _alternate(sides: dict, row: dict, n_steps: int, repeats: int, log) -> dict:
             f"{row['state_bytes_per_seed_b']:,.0f} B (B)"
         )
     return row
+
+
+def bench_capacity(
+    n_seeds: int, n_steps: int, repeats: int, trials: int, n_max_list, sets=(), log=None
+) -> dict:
+    """The step's cost against the network capacity: ``Program.chunk`` at ``n_seeds`` seeds for
+    each ``controller.n_max`` in ``n_max_list`` (one device), every program built and compiled
+    in this process and their chunks timed in alternating rounds (:func:`_rounds`).
+
+    Per capacity: the median chunk, ``ns_per_agent_step``, the state per seed and the mean
+    active units at the end (a capacity the networks fill stops inserting, which is cheaper).
+    ``fit``: the least-squares line ``ns_per_agent_step = fixed + per_unit_slot · n_max``
+    through the medians **[decision]** (every per-unit array of a step has ``n_max`` slots,
+    active or not; the dense lateral row is O(n_max) per step too), and its largest residual,
+    so a bent curve shows. ``fixed_ns`` is what the step costs without any unit slot: the
+    simulator, keys, the orientation pass, the trial records and the controller's per-step
+    constants; ``1e9 / fixed_ns`` bounds the agent-steps/s any smaller network could reach."""
+    sides = {}
+    for n in n_max_list:
+        cfg = make_config(n_seeds, n_steps, trials, [*sets, f"controller.n_max={n}"])
+        st = static_of(cfg)
+        sides[n] = _side(st, build_params(cfg), seed_keys(cfg["run"]["root_seed"], st.n_seeds))
+    first = _rounds(sides, repeats)
+    rows = []
+    for n, side in sides.items():
+        med = statistics.median(side["times"])
+        c = side["carry"]
+        rows.append(
+            {
+                "n_max": n,
+                "seconds": side["times"],
+                "seconds_median": med,
+                "first_call_s": first[n],
+                "ns_per_agent_step": med / (n_seeds * n_steps) * 1e9,
+                "agent_steps_per_s": n_seeds * n_steps / med,
+                "state_bytes_per_seed": tree_nbytes(c) / n_seeds,
+                "agent_bytes_per_seed": tree_nbytes(c["agent"]) / n_seeds,
+                "lateral_bytes_per_seed": tree_nbytes(c["agent"].net.lateral) / n_seeds,
+                "units_mean_at_end": float(np.asarray(c["agent"].net.n_units).mean()),
+            }
+        )
+    x = np.array([r["n_max"] for r in rows], float)
+    y = np.array([r["ns_per_agent_step"] for r in rows])
+    out = {"seeds": n_seeds, "steps": n_steps, "repeats": repeats, "rows": rows}
+    if len(rows) >= 2:
+        slope, fixed = np.polyfit(x, y, 1)
+        out["fit"] = {
+            "model": "ns_per_agent_step = fixed_ns + ns_per_unit_slot * n_max (least squares)",
+            "fixed_ns": float(fixed),
+            "ns_per_unit_slot": float(slope),
+            "max_abs_residual_ns": float(np.max(np.abs(y - (fixed + slope * x)))),
+            "agent_steps_per_s_bound_without_units": float(1e9 / fixed) if fixed > 0 else None,
+        }
+    if log:
+        log(
+            f"capacity scan, {n_seeds} seeds x {n_steps} steps, {repeats} rounds: "
+            + ", ".join(f"n_max {r['n_max']}: {r['ns_per_agent_step']:,.0f} ns" for r in rows)
+            + (
+                f"; fit {out['fit']['fixed_ns']:,.0f} ns + {out['fit']['ns_per_unit_slot']:.1f}"
+                " ns per unit slot"
+                if "fit" in out
+                else ""
+            )
+        )
+    return out
 
 
 def bench_numpy(n_steps: int, trials: int, sets=()) -> dict:
