@@ -250,6 +250,14 @@ def main(argv=None) -> dict:
             "note": "Program.chunk(..., 'sim_train', n_steps, learn=True, record=True) as train()",
         },
     }
+
+    def each_seed_count(bench, *extra):
+        """``bench(n, steps, repeats, trials, *extra, log)`` for every ``--seeds`` count."""
+        return [
+            bench(n, args.steps or default_steps(n), args.repeats, args.trials, *extra, log)
+            for n in args.seed_list
+        ]
+
     if args.grid:
         out["ab"] = [
             bench_sweep_ab(
@@ -258,31 +266,9 @@ def main(argv=None) -> dict:
             for n in args.seed_list
         ]
     elif args.ab:
-        out["ab"] = [
-            bench_ab(
-                n,
-                args.steps or default_steps(n),
-                args.repeats,
-                args.trials,
-                sets,
-                [*sets, *args.b_sets],
-                log,
-            )
-            for n in args.seed_list
-        ]
+        out["ab"] = each_seed_count(bench_ab, sets, [*sets, *args.b_sets])
     if args.n_max_list:
-        out["capacity"] = [
-            bench_capacity(
-                n,
-                args.steps or default_steps(n),
-                args.repeats,
-                args.trials,
-                args.n_max_list,
-                sets,
-                log,
-            )
-            for n in args.seed_list
-        ]
+        out["capacity"] = each_seed_count(bench_capacity, args.n_max_list, sets)
     scan = args.ab or bool(args.n_max_list)
     if args.numpy_steps and not scan:
         log(f"NumPy reference: {args.numpy_steps} steps of one seed")
