@@ -145,16 +145,16 @@ def test_capacity_scan_argument_errors(capsys):
 
 @pytest.mark.slow
 def test_capacity_scan_times_each_capacity_and_fits_a_line():
-    seeds, steps = 2, 20
+    seeds, steps, caps = 2, 20, (4, 8, 12)
     out = B.main(
         ["--seeds", str(seeds), "--steps", str(steps), "--repeats", "2", "--trials", "5"]
-        + ["--n-max", "4,8", "--quiet"]
+        + ["--n-max", ",".join(map(str, caps)), "--quiet"]
     )
     assert "jax" not in out and "numpy_one_seed" not in out  # a scan instead of the table
     (scan,) = out["capacity"]
-    r4, r8 = scan["rows"]
-    assert (r4["n_max"], r8["n_max"]) == (4, 8)
-    for r in (r4, r8):
+    rows = scan["rows"]
+    assert [r["n_max"] for r in rows] == list(caps)
+    for r in rows:
         assert len(r["seconds"]) == 2 and r["seconds_median"] == statistics.median(r["seconds"])
         assert r["ns_per_agent_step"] == pytest.approx(r["seconds_median"] / (seeds * steps) * 1e9)
         assert r["agent_steps_per_s"] == pytest.approx(1e9 / r["ns_per_agent_step"])
@@ -164,13 +164,19 @@ def test_capacity_scan_times_each_capacity_and_fits_a_line():
     # every other per-unit array of the agent, counted by hand: centers 8 x f32, active (bool),
     # resource, mu (2), sigma (2), value, eligibility trace, previous activations (f32 each)
     per_slot = 8 * 4 + 1 + 4 + 2 * 4 + 2 * 4 + 4 + 4 + 4
+    r4, r8 = rows[0], rows[1]
     assert r8["agent_bytes_per_seed"] - r4["agent_bytes_per_seed"] == (
         per_slot * (8 - 4) + 4 * (8 * 8 - 4 * 4)
     )
-    # two capacities: the fitted line passes through both medians
+    # the fit against the closed-form least-squares line through the three medians
+    x = [float(r["n_max"]) for r in rows]
+    y = [r["ns_per_agent_step"] for r in rows]
+    mx, my = sum(x) / 3, sum(y) / 3
+    slope = sum((a - mx) * (b - my) for a, b in zip(x, y)) / sum((a - mx) ** 2 for a in x)
+    fixed = my - slope * mx
     fit = scan["fit"]
-    for r in (r4, r8):
-        assert fit["fixed_ns"] + fit["ns_per_unit_slot"] * r["n_max"] == pytest.approx(
-            r["ns_per_agent_step"], rel=1e-6
-        )
-    assert fit["max_abs_residual_ns"] < 1e-6 * r8["ns_per_agent_step"]
+    assert fit["ns_per_unit_slot"] == pytest.approx(slope, rel=1e-9, abs=1e-9)
+    assert fit["fixed_ns"] == pytest.approx(fixed, rel=1e-9)
+    resid = max(abs(b - (fixed + slope * a)) for a, b in zip(x, y))
+    assert fit["max_abs_residual_ns"] == pytest.approx(resid, rel=1e-6, abs=1e-6)
+    assert fit["agent_steps_per_s_bound_without_units"] == pytest.approx(1e9 / fixed)

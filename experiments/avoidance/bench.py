@@ -343,6 +343,15 @@ def _side(st, params, skeys) -> dict:
     return side
 
 
+def _bytes_per_seed(carry, n_seeds: int) -> dict:
+    """The whole carry, its agent part and the agent's lateral structure, per seed."""
+    return {
+        "state_bytes_per_seed": tree_nbytes(carry) / n_seeds,
+        "agent_bytes_per_seed": tree_nbytes(carry["agent"]) / n_seeds,
+        "lateral_bytes_per_seed": tree_nbytes(carry["agent"].net.lateral) / n_seeds,
+    }
+
+
 def _rounds(sides: dict, repeats: int) -> dict:
     """One warm-up (compiling) chunk of every side, then ``repeats`` rounds of one chunk per
     side, in the sides' order on even rounds and reversed on odd ones (AB, BA, AB, ... for
@@ -394,10 +403,8 @@ def _alternate(sides: dict, row: dict, n_steps: int, repeats: int, log) -> dict:
     }
     for name, side in sides.items():
         c = side["carry"]
-        row[f"state_bytes_per_seed_{name}"] = tree_nbytes(c) / n_seeds
-        row[f"agent_bytes_per_seed_{name}"] = tree_nbytes(c["agent"]) / n_seeds
+        row.update({f"{k}_{name}": v for k, v in _bytes_per_seed(c, n_seeds).items()})
         lat = c["agent"].net.lateral
-        row[f"lateral_bytes_per_seed_{name}"] = tree_nbytes(lat) / n_seeds
         if hasattr(lat, "overflows"):
             row[f"overflows_{name}"] = int(np.asarray(lat.overflows).sum())
     same = all(
@@ -452,9 +459,7 @@ def bench_capacity(
                 "first_call_s": first[n],
                 "ns_per_agent_step": med / (n_seeds * n_steps) * 1e9,
                 "agent_steps_per_s": n_seeds * n_steps / med,
-                "state_bytes_per_seed": tree_nbytes(c) / n_seeds,
-                "agent_bytes_per_seed": tree_nbytes(c["agent"]) / n_seeds,
-                "lateral_bytes_per_seed": tree_nbytes(c["agent"].net.lateral) / n_seeds,
+                **_bytes_per_seed(c, n_seeds),
                 "units_mean_at_end": float(np.asarray(c["agent"].net.n_units).mean()),
             }
         )
