@@ -34,6 +34,7 @@ dcs-demo: $(VENV)/.installed
 TEST_WORKERS ?= 2
 test: $(VENV)/.installed-test
 	$(BIN)/python -m ruff check .
+	$(BIN)/python -m ruff format --check .
 	ulimit -s unlimited 2>/dev/null || ulimit -s 65536 2>/dev/null || true; \
 	$(BIN)/python -m pytest -q --durations=15 -n $(TEST_WORKERS) --dist loadfile
 

@@ -21,7 +21,7 @@ all used, the *weakest* connection of that row is dropped to make room (the smal
 among equal strengths the one to the lowest-indexed unit, so the rule does not depend on the
 slots' history), and ``overflows`` counts it. The weakest connection is the one eq. (4)'s
 decay would delete next. Only that row changes: the dropped unit keeps its own connection back
-(the lateral structure is non-symmetric anyway, DESIGN §3).
+(the lateral structure is non-symmetric anyway, docs/design.md §3).
 
 Everything here is pure and works under ``jax.jit`` and ``jax.vmap`` except the host-side
 converters :func:`from_dense_numpy` and :func:`to_dense_numpy` (NumPy, for construction,

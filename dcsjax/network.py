@@ -1,4 +1,4 @@
-"""The dynamic cell structure (DCS) as padded, masked JAX arrays (paper §2, DESIGN §2–3).
+"""The dynamic cell structure (DCS) as padded, masked JAX arrays (paper §2, docs/design.md §2–3).
 
 A DCS with capacity ``n_max`` is a pytree of fixed-size arrays (:class:`DCSState`): unit
 centers, an ``active`` mask, the non-symmetric lateral connection matrix ``C`` (row *i* holds

@@ -1,4 +1,4 @@
-"""REINFORCE controller and adaptive critic integrated in one DCS (paper §3, DESIGN §4).
+"""REINFORCE controller and adaptive critic integrated in one DCS (paper §3, docs/design.md §4).
 
 Each unit ``j`` of the network carries a prototypical action ``μ_j``, a certainty ``σ_j`` and
 a value ``V_j`` (output leaves ``mu``, ``sigma``, ``value``). For a stimulus ``s``:

@@ -70,8 +70,12 @@ def box_seg(hx, hy, a, b):
     ab = b - a
     lo = np.zeros(len(a))
     hi = np.ones(len(a))
-    for c0, c1 in ((hx - a[:, 0], -ab[:, 0]), (hx + a[:, 0], ab[:, 0]),
-                   (hy - a[:, 1], -ab[:, 1]), (hy + a[:, 1], ab[:, 1])):
+    for c0, c1 in (
+        (hx - a[:, 0], -ab[:, 0]),
+        (hx + a[:, 0], ab[:, 0]),
+        (hy - a[:, 1], -ab[:, 1]),
+        (hy + a[:, 1], ab[:, 1]),
+    ):
         lo, hi = _clip(lo, hi, c0, c1)
     h = np.array([hx, hy])
     d = np.full(len(a), np.inf)
@@ -91,10 +95,29 @@ class NumpyLabmate:
 
     def __init__(self, params, config, seed=0):
         f = lambda x: float(np.asarray(x))  # noqa: E731
-        self.p = {k: f(getattr(params, k)) for k in (
-            "dt", "v_min", "v_max", "omega_max", "acc_v", "acc_omega", "half_length",
-            "half_width", "radius", "cone_width", "noise", "x_min", "x_max", "trigger_dist",
-            "free_dist", "orient_margin", "reward_collision", "reward_progress")}
+        self.p = {
+            k: f(getattr(params, k))
+            for k in (
+                "dt",
+                "v_min",
+                "v_max",
+                "omega_max",
+                "acc_v",
+                "acc_omega",
+                "half_length",
+                "half_width",
+                "radius",
+                "cone_width",
+                "noise",
+                "x_min",
+                "x_max",
+                "trigger_dist",
+                "free_dist",
+                "orient_margin",
+                "reward_collision",
+                "reward_progress",
+            )
+        }
         self.psi_weights = np.asarray(params.psi_weights, np.float64)
         self.mounts = np.asarray(params.mounts, np.float64)
         self.trig = np.asarray(params.trigger_mask, bool)
@@ -122,16 +145,17 @@ class NumpyLabmate:
         """All sonars at once: wedges ``[K, S]`` -> minimum over segments."""
         c, s = math.cos(pose[2]), math.sin(pose[2])
         m = self.mounts
-        q = np.stack([pose[0] + c * m[:, 0] - s * m[:, 1], pose[1] + s * m[:, 0] + c * m[:, 1]],
-                     -1)
-        d = wedge_seg(q[:, None, :], pose[2] + m[:, 2, None], 0.5 * self.p["cone_width"],
-                      self.a, self.b)
+        q = np.stack([pose[0] + c * m[:, 0] - s * m[:, 1], pose[1] + s * m[:, 0] + c * m[:, 1]], -1)
+        d = wedge_seg(
+            q[:, None, :], pose[2] + m[:, 2, None], 0.5 * self.p["cone_width"], self.a, self.b
+        )
         return np.min(d, axis=1)
 
     def readings(self, true):
         p = self.p
-        noisy = np.clip(true * (1 + p["noise"] * self.rng.standard_normal(true.shape)),
-                        p["x_min"], p["x_max"])
+        noisy = np.clip(
+            true * (1 + p["noise"] * self.rng.standard_normal(true.shape)), p["x_min"], p["x_max"]
+        )
         return np.where(true >= p["x_max"], p["x_max"], noisy)
 
     def psi(self, readings) -> float:
@@ -166,9 +190,13 @@ class NumpyLabmate:
             w1 = w + min(max(cw - w, -p["acc_omega"] * h), p["acc_omega"] * h)
             th = self.pose[2]
             if abs(w1) > 1e-9:
-                new = self.pose + np.array([
-                    v1 / w1 * (math.sin(th + w1 * h) - math.sin(th)),
-                    -v1 / w1 * (math.cos(th + w1 * h) - math.cos(th)), w1 * h])
+                new = self.pose + np.array(
+                    [
+                        v1 / w1 * (math.sin(th + w1 * h) - math.sin(th)),
+                        -v1 / w1 * (math.cos(th + w1 * h) - math.cos(th)),
+                        w1 * h,
+                    ]
+                )
             else:
                 new = self.pose + np.array([v1 * h * math.cos(th), v1 * h * math.sin(th), 0.0])
             if self.clearance(new) <= 0.0:
@@ -195,8 +223,10 @@ class NumpyLabmate:
         pivot = None
         for bk in self.cfg.orient_backups:
             c = self.pose[:2] - bk * u
-            if (self.clearance(self.pose, -0.5 * bk, 0.5 * abs(bk)) > 0
-                    and np.min(point_seg(c, self.a, self.b)) >= rc + p["orient_margin"]):
+            if (
+                self.clearance(self.pose, -0.5 * bk, 0.5 * abs(bk)) > 0
+                and np.min(point_seg(c, self.a, self.b)) >= rc + p["orient_margin"]
+            ):
                 pivot = c
                 break
         self.vel = np.zeros(2)
@@ -208,8 +238,12 @@ class NumpyLabmate:
         else:
             nb = self.cfg.orient_bins
             delta = 2 * math.pi / nb
-            prof = np.min(wedge_seg(pivot, th + delta * np.arange(nb)[:, None],
-                                    0.5 * delta + 1e-4, self.a, self.b), axis=1)
+            prof = np.min(
+                wedge_seg(
+                    pivot, th + delta * np.arange(nb)[:, None], 0.5 * delta + 1e-4, self.a, self.b
+                ),
+                axis=1,
+            )
             best, best_score = 0.0, -np.inf
             half = 0.5 * p["cone_width"]
             for k in range(nb):

@@ -1,6 +1,6 @@
 """Matplotlib pictures of worlds, the robot, its sonar wedges and readings, and trajectories.
 
-    python -m sim.render --out docs/img/worlds.png
+python -m sim.render --out docs/img/worlds.png
 """
 
 from __future__ import annotations
@@ -45,15 +45,28 @@ def plot_robot(ax, pose, params: SimParams, readings=None, *, color="tab:blue", 
     c, s = math.cos(th), math.sin(th)
     rot = np.array([[c, -s], [s, c]])
     if hl + hw > 0:
-        box = FancyBboxPatch((-hl, -hw), 2 * hl, 2 * hw, boxstyle=f"round,pad={r}",
-                             fc=color, ec="k", alpha=0.5, lw=1.0)
+        box = FancyBboxPatch(
+            (-hl, -hw),
+            2 * hl,
+            2 * hw,
+            boxstyle=f"round,pad={r}",
+            fc=color,
+            ec="k",
+            alpha=0.5,
+            lw=1.0,
+        )
         box.set_transform(
-            matplotlib.transforms.Affine2D().rotate(th).translate(x, y) + ax.transData)
+            matplotlib.transforms.Affine2D().rotate(th).translate(x, y) + ax.transData
+        )
         ax.add_patch(box)
     else:
         ax.add_patch(Circle((x, y), r, fc=color, ec="k", alpha=0.5))
-    ax.annotate("", xy=(x + 0.5 * c, y + 0.5 * s), xytext=(x, y),
-                arrowprops=dict(arrowstyle="->", color="k", lw=1.5))
+    ax.annotate(
+        "",
+        xy=(x + 0.5 * c, y + 0.5 * s),
+        xytext=(x, y),
+        arrowprops=dict(arrowstyle="->", color="k", lw=1.5),
+    )
     if not wedges:
         return ax
     mounts = np.asarray(params.mounts, np.float64)
@@ -61,21 +74,42 @@ def plot_robot(ax, pose, params: SimParams, readings=None, *, color="tab:blue", 
     x_max = float(params.x_max)
     half = math.degrees(0.5 * float(params.cone_width))
     if readings is None:
-        readings = np.minimum(np.asarray(sonar_distances(jnp.asarray(pose, jnp.float32), params)),
-                              x_max)
+        readings = np.minimum(
+            np.asarray(sonar_distances(jnp.asarray(pose, jnp.float32), params)), x_max
+        )
     for i, (mx, my, ma) in enumerate(mounts):
         px, py = rot @ np.array([mx, my]) + pose[:2]
         ang = math.degrees(th + ma)
         rd = float(readings[i])
         col = "tab:orange" if trig[i] else "0.5"
         if half > 0.05:
-            ax.add_patch(Wedge((px, py), rd, ang - half, ang + half, fc=col, ec=col,
-                               alpha=0.35 if rd < x_max else 0.12, lw=0.8))
+            ax.add_patch(
+                Wedge(
+                    (px, py),
+                    rd,
+                    ang - half,
+                    ang + half,
+                    fc=col,
+                    ec=col,
+                    alpha=0.35 if rd < x_max else 0.12,
+                    lw=0.8,
+                )
+            )
         else:
-            ax.plot([px, px + rd * math.cos(math.radians(ang))],
-                    [py, py + rd * math.sin(math.radians(ang))], color=col, lw=1.2)
-        ax.text(px + 0.18 * math.cos(math.radians(ang)), py + 0.18 * math.sin(math.radians(ang)),
-                str(i), fontsize=6, ha="center", va="center")
+            ax.plot(
+                [px, px + rd * math.cos(math.radians(ang))],
+                [py, py + rd * math.sin(math.radians(ang))],
+                color=col,
+                lw=1.2,
+            )
+        ax.text(
+            px + 0.18 * math.cos(math.radians(ang)),
+            py + 0.18 * math.sin(math.radians(ang)),
+            str(i),
+            fontsize=6,
+            ha="center",
+            va="center",
+        )
     return ax
 
 
@@ -110,8 +144,9 @@ def simulate(env: LabmateEnv, params: SimParams, key, n_steps: int, policy=wande
             obs, state, _, _, info = env.step(k, state, policy(obs, params), params)
             return (obs, state), (info["pose"], info["collision"])
 
-        (obs, state), (poses, coll) = jax.lax.scan(body, (obs, state),
-                                                   jax.random.split(k1, n_steps))
+        (obs, state), (poses, coll) = jax.lax.scan(
+            body, (obs, state), jax.random.split(k1, n_steps)
+        )
         return poses, coll, state
 
     return run(key)
@@ -122,12 +157,15 @@ def render_worlds(out: str, n_steps: int = 600, seed: int = 0) -> str:
     showing its realistic sonar wedges out to the readings."""
     env = LabmateEnv()
     fig, axes = plt.subplots(1, 2, figsize=(11, 6.0))
-    for ax, (name, world) in zip(axes, [("training", training_world()),
-                                         ("test", test_world())]):
+    for ax, (name, world) in zip(axes, [("training", training_world()), ("test", test_world())]):
         params = env.default_params(world, heading_jitter=0.0)
         poses, coll, _ = simulate(env, params, jax.random.key(seed), n_steps)
-        plot_world(ax, world, title=f"{name} world: {n_steps} steps of a hand-coded wanderer, "
-                   f"{int(np.sum(coll))} collisions (x)")
+        plot_world(
+            ax,
+            world,
+            title=f"{name} world: {n_steps} steps of a hand-coded wanderer, "
+            f"{int(np.sum(coll))} collisions (x)",
+        )
         plot_trajectory(ax, poses, coll)
         _, state = env.reset(jax.random.key(seed), params)
         plot_robot(ax, state.pose, params, np.asarray(state.readings))
@@ -135,8 +173,11 @@ def render_worlds(out: str, n_steps: int = 600, seed: int = 0) -> str:
         ax.set_ylim(-0.3, 10.3)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-    fig.suptitle("Labmate simulator: 0.75 m footprint, 8 sonars (front 0-3 orange), "
-                 "20° cones cut at the reading (2 m time-out)", fontsize=10)
+    fig.suptitle(
+        "Labmate simulator: 0.75 m footprint, 8 sonars (front 0-3 orange), "
+        "20° cones cut at the reading (2 m time-out)",
+        fontsize=10,
+    )
     fig.tight_layout(rect=(0, 0.01, 1, 0.95))
     fig.savefig(out, dpi=110)
     plt.close(fig)
@@ -153,8 +194,15 @@ def main(argv=None):
     print(render_worlds(args.out, args.steps, args.seed))
 
 
-__all__ = ["plot_world", "plot_robot", "plot_trajectory", "simulate", "render_worlds",
-           "wander_policy", "SimState"]
+__all__ = [
+    "plot_world",
+    "plot_robot",
+    "plot_trajectory",
+    "simulate",
+    "render_worlds",
+    "wander_policy",
+    "SimState",
+]
 
 if __name__ == "__main__":
     main()

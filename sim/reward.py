@@ -9,7 +9,7 @@ definition. Its weights are traced fields of :class:`sim.SimParams`, so a sweep 
 * ``reward_collision`` (``r_final``, the reinforcement when a collision ends the trial; -100);
 * ``reward_progress`` (a named variant, **not the paper's**: reinforcement per metre driven in
   the step, 0 by default). The paper's return telescopes to at most ``1 − Ψ(s_t)``, which
-  standing still in open space maximises (DESIGN §10); ``w`` per metre makes driving pay: at
+  standing still in open space maximises (docs/design.md §10); ``w`` per metre makes driving pay: at
   ``w = 5`` one collision costs what 20 m earn, so it breaks even at 5 collisions per 100 m.
 
 Eq. 17: ``φ(x) = sqrt((x − x_min)/(x_max − x_min))`` (clipped to [0, 1]).

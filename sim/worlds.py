@@ -54,6 +54,7 @@ class World:
 
 # --------------------------------------------------------------------------- shapes (NumPy)
 
+
 def box(cx, cy, w, h, angle=0.0) -> np.ndarray:
     """Closed outline (vertices ``f64[4, 2]``) of a ``w x h`` box centred at ``(cx, cy)``."""
     c, s = math.cos(angle), math.sin(angle)
@@ -81,6 +82,7 @@ def outline_segments(poly) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- NumPy geometry
+
 
 def np_point_segment_distance(p, a, b):
     ab = b - a
@@ -122,6 +124,7 @@ def _np_ray_hits(p, angles, segs):
 
 
 # --------------------------------------------------------------------------- building
+
 
 def make_world(
     segments,
@@ -238,8 +241,10 @@ def free_poses(
     clear = np.min(np_point_segment_distance(pts[:, None], seg[None, :, 0], seg[None, :, 1]), 1)
     clear = clear.reshape(gx.shape)
     passable = clear >= 0.5 * min_clearance
-    i0 = (int(np.clip(np.rint((start[0] - xs[0]) / cell), 0, xs.size - 1)),
-          int(np.clip(np.rint((start[1] - ys[0]) / cell), 0, ys.size - 1)))
+    i0 = (
+        int(np.clip(np.rint((start[0] - xs[0]) / cell), 0, xs.size - 1)),
+        int(np.clip(np.rint((start[1] - ys[0]) / cell), 0, ys.size - 1)),
+    )
     seen = np.zeros_like(passable)
     seen[i0] = passable[i0]
     todo = deque([i0] if passable[i0] else [])
@@ -385,8 +390,10 @@ def random_world(
             poly = l_shape(cx, cy, rng.uniform(1.2, 2.2), rng.uniform(0.3, 0.6), ang)
         else:
             poly = regular_polygon(cx, cy, rng.uniform(0.4, 0.8), 3, ang)
-        if np.any(poly < min_gap) or np.any(poly[:, 0] > width - min_gap) or np.any(
-            poly[:, 1] > height - min_gap
+        if (
+            np.any(poly < min_gap)
+            or np.any(poly[:, 0] > width - min_gap)
+            or np.any(poly[:, 1] > height - min_gap)
         ):
             continue
         segs = outline_segments(poly)
@@ -408,8 +415,9 @@ def random_world(
             inside = any(_inside(p, poly) for poly in placed)
             if not inside:
                 start = (p[0], p[1], rng.uniform(-np.pi, np.pi))
-                return make_world(segs, start, max_segments=max_segments,
-                                  name=f"random_world(seed={seed})")
+                return make_world(
+                    segs, start, max_segments=max_segments, name=f"random_world(seed={seed})"
+                )
     raise ConfigError(f"random_world(seed={seed}): found no free start pose")
 
 
@@ -438,10 +446,10 @@ def world_from_dict(
 ) -> World:
     """Build a world from the JSON structure documented in ``docs/simulator.md``::
 
-        {"name": "...", "description": "...",
-         "walls": [[x0, y0, x1, y1], ...],          # open wall segments (m)
-         "polygons": [[[x, y], [x, y], ...], ...],  # closed outlines (rooms, obstacles)
-         "start": [x, y, theta]}                    # m, m, rad
+    {"name": "...", "description": "...",
+     "walls": [[x0, y0, x1, y1], ...],          # open wall segments (m)
+     "polygons": [[[x, y], [x, y], ...], ...],  # closed outlines (rooms, obstacles)
+     "start": [x, y, theta]}                    # m, m, rad
     """
     if not isinstance(spec, dict):
         raise ConfigError(f"world: expected a JSON object, got {type(spec).__name__}")
@@ -478,8 +486,11 @@ def world_from_dict(
             raise ConfigError(f"{name}: polygon {i} must have at least 3 [x, y] points")
         parts.append(outline_segments(pts))
     return make_world(
-        np.concatenate(parts), spec["start"], max_segments=max_segments,
-        min_start_clearance=min_start_clearance, name=name,
+        np.concatenate(parts),
+        spec["start"],
+        max_segments=max_segments,
+        min_start_clearance=min_start_clearance,
+        name=name,
     )
 
 

@@ -1,4 +1,4 @@
-"""The fuzzy view (paper §2.3, DESIGN §3): rule export/import and the Sugeno controller.
+"""The fuzzy view (paper §2.3, docs/design.md §3): rule export/import and the Sugeno controller.
 
 Independent truths used here: the original network's arrays (round trips), a hand-written
 NumPy weighted average over *all* rules (``connect="all"``), the rules' own consequents at

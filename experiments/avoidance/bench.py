@@ -19,7 +19,7 @@ it, each call continuing from the carry of the one before (the networks grow as 
   through ``build_params`` of a modified config). Compilations are counted two ways: the
   ``Compiling jit(...)`` log records naming the chunk function, and the jit cache size of the
   chunk function (``_cache_size()``, where this JAX and ``Program`` expose it). Both must stay
-  unchanged: the design (DESIGN §2) promises that changing a traced value never recompiles.
+  unchanged: the design (docs/design.md §2) promises that changing a traced value never recompiles.
 * State: ``nbytes`` of every leaf of the carry, divided by the seeds; also its ``agent`` part
   (dominated by the N×N lateral matrix) and its per-trial ``buffer`` (O(trials): keep
   ``--trials`` small to keep it small), and the rest (``sim``, accumulators).

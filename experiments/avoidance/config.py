@@ -6,7 +6,7 @@ and ``--set section.key=value`` edits). Every key is declared once, in :data:`SC
 
 * whether it is **static** (fixes a shape or the compiled program: a new value recompiles, a
   sweep cannot vary it) or **traced** (a value in the traced parameters: sweepable, never
-  recompiles) — DESIGN §2;
+  recompiles) — docs/design.md §2;
 * its default, and where that default comes from: the traced sections ``reinforce`` and ``dcs``
   are the fields of :class:`dcsjax.ReinforceParams` and :class:`dcsjax.DCSParams`, and the
   ``sim`` section the scalar fields of :class:`sim.SimParams`, so their defaults and ranges are
@@ -262,7 +262,7 @@ _KEYS: list[Key] = [
     # [decision] the paper's "end of training" (§4) as a per-seed rule: a seed stops learning
     # (its controller is frozen; it keeps driving to its trial count) at the first periodic
     # check that meets the criterion. The check, not the single-episode evaluation, decides:
-    # one 150 s episode is a coin toss (DESIGN §10)
+    # one 150 s episode is a coin toss (docs/design.md §10)
     Key(
         "criterion",
         "early_stop",

@@ -1,9 +1,10 @@
 """The final evaluation: many episodes per seed at once, so that settings can be ranked.
 
 One stochastic 150 s episode per evaluation cannot tell a lasting policy from a lucky draw
-(DESIGN §10: controllers frozen when they first passed passed their later re-evaluations with
-median probability 0.10). After training, every seed's frozen controller therefore drives
-``evaluation.episodes`` (K, 32 by default: see the variance study in the README) episodes of
+(docs/design.md §10: controllers frozen when they first passed passed their later
+re-evaluations with median probability 0.10). After training, every seed's frozen controller
+therefore drives ``evaluation.episodes`` (K, 32 by default: see the variance study in
+docs/results.md) episodes of
 ``run.eval_steps`` controller steps at once (vmapped),
 from K different start poses (:func:`sim.free_poses`: the world's start and K − 1 free poses
 reachable from it, the same for every seed), in the **test** and in the **training** world, with

@@ -3,7 +3,7 @@
 Each loop iteration is one controller step: the agent sees ``s_t`` with the reinforcement of its
 previous action, learns, and acts; the simulator then either drives (``step_core``) or, when
 the trial has just ended, runs the orientation behaviour in a separate compacted pass over only
-the robots that need it (DESIGN §9: under ``vmap`` a ``cond`` would run it for every robot);
+the robots that need it (docs/design.md §9: under ``vmap`` a ``cond`` would run it for every robot);
 the reinforcement is the environment's (:mod:`sim.reward`, eqs. 17-18 and ``r_final``).
 Per-trial metrics are accumulated in the loop and written once per trial (memory O(seeds × trials)).
 """

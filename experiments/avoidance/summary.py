@@ -263,7 +263,7 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
 
 def trapped_runs(steps: np.ndarray, short: int = 2) -> np.ndarray:
     """Per seed, the longest run of consecutive trials with at most ``short`` steps (a robot
-    trapped by the simulator, DESIGN §5)."""
+    trapped by the simulator, docs/design.md §5)."""
     out = np.zeros(steps.shape[0], np.int64)
     for i, row in enumerate(steps):
         best = cur = 0

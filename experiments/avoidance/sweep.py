@@ -6,7 +6,7 @@
 
 Every grid point × seed is one *run*. The runs are flattened into one batch (run ``r = g·S +
 s`` for grid point ``g`` and seed ``s``); every leaf of the traced parameters gets that leading
-axis, so the whole grid compiles once and a new grid value never recompiles (DESIGN §2).
+axis, so the whole grid compiles once and a new grid value never recompiles (docs/design.md §2).
 **Common random numbers:** seed ``s`` uses the key ``fold_in(root, s)`` at every grid point,
 so grid points are compared on the same noise and the same start poses.
 
