@@ -5,7 +5,7 @@ Written from the paper's equations and the docstrings of :mod:`dcsjax.reinforce`
 :mod:`dcsjax.network`, as Python loops over units and dimensions (no vectorized NumPy in the
 controller), so that an error in the vectorized, masked JAX code does not have a twin here.
 Used by ``tests/test_reference_numpy.py`` (the JAX step and this one must agree on every field)
-and by ``experiments/bench_train.py`` (:func:`numpy_training_loop`, the NumPy baseline).
+and by ``experiments/bench/train.py`` (:func:`numpy_training_loop`, the NumPy baseline).
 
 **Precision [decision]: float64.** The JAX code runs in float32; the reference converts the
 float32 inputs exactly to float64 and computes in float64, so it is the (nearly) exact value of

@@ -69,7 +69,7 @@ segments in 24 slots) and ``K >= 17`` (test, 33 in 40), so the experiment needs
 **Speed: off by default** (``cull_slots = 0``). Measured on the 2-core development CPU with two
 other jobs running, A/B in one process, chunks alternating: the training step at 1,024 seeds
 with ``run.cull_slots = 17`` ran at 0.96x the full cast's speed (median of 6 pairs,
-``python -m experiments.bench_train --seeds 1024 --steps 500 --repeats 6 --cull-slots 17
+``python -m experiments.bench.train --seeds 1024 --steps 500 --repeats 6 --cull-slots 17
 --ab``), with the same trial records. The simulator's step alone (1,024 robots): 0.66x in the
 training world (``K`` = 16 of 24 slots) and 0.60x in the test world (24 of 40). Two costs
 eat the smaller cast: the ranking (``top_k`` over the slots, on this CPU more than half of

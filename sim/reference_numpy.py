@@ -2,7 +2,7 @@
 
 Same model as :mod:`sim.labmate` written as plain Python loops over sub-steps, back-up
 candidates and headings, vectorized over wall segments (and sonars), in float64. Used by the
-tests as an independent re-implementation and by ``experiments/bench_sim.py`` as the NumPy baseline.
+tests as an independent re-implementation and by ``experiments/bench/sim.py`` as the NumPy baseline.
 """
 
 from __future__ import annotations

@@ -20,8 +20,8 @@ SMALL_SET = ["controller.n_max=12"]
 
 
 def run(cfg, out, **kw):
-    """The host driver on the job of ``cfg`` (checkpoints in ``out``): the run's arrays."""
-    return driver.run(cfg, driver.single_job(cfg, out), log=lambda m: None, **kw)
+    """The host driver on the setup of ``cfg`` (checkpoints in ``out``): the run's arrays."""
+    return driver.run(cfg, A.resolve(cfg, out), log=lambda m: None, **kw)
 
 
 def small_cfg(**over):
@@ -123,7 +123,7 @@ def test_standing_still_or_spinning_does_not_meet_the_criterion(v0, turn):
     st = A.static_of(cfg)
     prog = A.get_program(st)
     params = A.build_params(cfg)
-    keys = A.seed_keys(0, 2)
+    keys = A.run_keys(0, 2)
     carry = prog.init(keys, params)
     mu = carry["agent"].net.outputs["mu"].at[:, 0, 1].set(turn)
     carry["agent"] = carry["agent"].replace(

@@ -1,11 +1,11 @@
-"""The prepared accelerator scaling script (experiments.bench_gpu): the scan's stopping rules
+"""The prepared accelerator scaling script (experiments.bench.gpu): the scan's stopping rules
 with a fake measurement, and one real size on the CPU."""
 
 import json
 
 import pytest
 
-from experiments import bench_gpu as G
+from experiments.bench import gpu as G
 
 
 def _fake(limit: int, seconds=lambda n: n / 1000.0):

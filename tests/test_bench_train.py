@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from experiments import bench_train as B
+from experiments.bench import train as B
 
 
 def test_compile_log_counts_compiles_and_not_new_values():
@@ -60,7 +60,7 @@ def test_default_steps_and_argument_errors(capsys):
 
 @pytest.mark.slow
 def test_small_benchmark_reports_consistent_numbers(tmp_path):
-    from experiments.avoidance import TRIAL_VARS, build_params, get_program, seed_keys, static_of
+    from experiments.avoidance import TRIAL_VARS, build_params, get_program, run_keys, static_of
 
     seeds, steps, trials = 2, 50, 20
     out = B.main(
@@ -101,7 +101,7 @@ def test_small_benchmark_reports_consistent_numbers(tmp_path):
     # state bytes per seed: the carry's shapes computed independently (no arrays made)
     cfg = B.make_config(seeds, steps, trials)
     prog = get_program(static_of(cfg))
-    shapes = jax.eval_shape(prog.init, seed_keys(0, seeds), build_params(cfg))
+    shapes = jax.eval_shape(prog.init, run_keys(0, seeds), build_params(cfg))
 
     def nbytes(t):
         return sum(
@@ -122,7 +122,7 @@ def test_small_benchmark_reports_consistent_numbers(tmp_path):
     m = out["machine"]
     assert m["cpu_count"] == os.cpu_count() and m["jax_version"] == jax.__version__
     assert m["git_commit"] and m["devices"]
-    assert m["command"].startswith("python -m experiments.bench_train --seeds 2 --steps 50")
+    assert m["command"].startswith("python -m experiments.bench.train --seeds 2 --steps 50")
     assert 0 < row["trial_ends_per_agent_step"] < 1
     assert np.isfinite(row["compile_estimate_s"])
 

@@ -24,7 +24,7 @@ def test_a_frozen_seed_stops_learning_and_spares_the_others():
     cfg = A.resolve_config(sets=SMALL, seeds=3, trials=50, chunk_steps=60, eval_steps=40)
     prog = A.get_program(A.static_of(cfg))
     params = A.build_params(cfg)
-    keys = A.seed_keys(0, 3)
+    keys = A.run_keys(0, 3)
     c0 = prog.chunk(prog.init(keys, params), keys, params, "sim_train", 200, True, True)
     assert not np.asarray(c0["frozen"]).any()
     one = {**c0, "frozen": c0["frozen"].at[0].set(True)}

@@ -82,7 +82,7 @@ def small():
     st = A.static_of(cfg)
     prog = A.get_program(st)
     params = A.build_params(cfg)
-    keys = A.seed_keys(0, 4)
+    keys = A.run_keys(0, 4)
     return cfg, prog, params, keys, prog.init(keys, params)["agent"]
 
 

@@ -1,5 +1,6 @@
 """The layers run one way: ``dcsjax`` (the DCS library) ← ``sim`` (the environment) ← the
-experiment library ``experiments.avoidance`` ← the command-line programs in ``experiments/``.
+experiment library ``experiments.avoidance`` ← the benchmarks and profiles ``experiments.bench``
+← the command-line programs in ``experiments/``.
 
 Checked on the source (every import statement of every module, at any depth) and on a fresh
 interpreter; and the installed package works outside the checkout."""
@@ -20,8 +21,13 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("dcsjax", "sim", "experiments")
 
 
+BENCH = 3  # the benchmarks and profiles: they may use each other
+PROGRAM = 4
+
+
 def layer(module: str) -> int:
-    """0: dcsjax, 1: sim, 2: the experiment library, 3: a command-line program."""
+    """0: dcsjax, 1: sim, 2: the experiment library, 3: the benchmarks and profiles,
+    4: a command-line program."""
     top = module.split(".")[0]
     if top == "dcsjax":
         return 0
@@ -29,7 +35,17 @@ def layer(module: str) -> int:
         return 1
     if module == "experiments.avoidance" or module.startswith("experiments.avoidance."):
         return 2
-    return 3
+    if module == "experiments.bench" or module.startswith("experiments.bench."):
+        return BENCH
+    return PROGRAM
+
+
+def layer_allows(name: str, mod: str) -> bool:
+    """Whether module ``name`` may import module ``mod`` (its layer's rule)."""
+    own, target = layer(name), layer(mod)
+    if own == PROGRAM:  # a command-line program uses the libraries, not another program
+        return target < PROGRAM or mod == "experiments"
+    return target <= own
 
 
 def modules():
@@ -67,8 +83,19 @@ ALL = list(modules())
 
 def test_the_checker_sees_every_layer():
     layers = {layer(n) for n, _ in ALL}
-    assert layers == {0, 1, 2, 3}
-    assert layer("experiments.avoidance.cli") == 2 and layer("experiments.sweep") == 3
+    assert layers == {0, 1, 2, BENCH, PROGRAM}
+    assert layer("experiments.avoidance.cli") == 2 and layer("experiments.sweep") == PROGRAM
+    assert layer("experiments.bench") == BENCH and layer("experiments.bench.train") == BENCH
+    assert layer("experiments.benchmarks") == PROGRAM  # a prefix of the name is not the package
+    # the benchmarks use the libraries and each other; the experiment library not them
+    assert layer_allows("experiments.bench.train", "experiments.bench.measure")
+    assert layer_allows("experiments.bench.measure", "experiments.avoidance.program")
+    assert layer_allows("experiments.bench.sim", "sim.reference_numpy")
+    assert not layer_allows("experiments.avoidance.api", "experiments.bench.reference")
+    assert not layer_allows("experiments.avoidance", "experiments.bench")
+    assert not layer_allows("experiments.bench.train", "experiments.sweep")
+    assert layer_allows("experiments.sweep", "experiments.bench.measure")
+    assert not layer_allows("experiments.sweep", "experiments.report")
 
 
 @pytest.mark.parametrize("name, path", ALL, ids=[n for n, _ in ALL])
@@ -77,10 +104,7 @@ def test_no_module_imports_a_layer_above_it_or_a_private_name(name, path):
     for mod, names, line in project_imports(name, path):
         where = f"{path.relative_to(ROOT)}:{line} imports {mod}"
         target = layer(mod)
-        if own == 3:  # a command-line program uses the libraries, not another program
-            assert target < 3 or mod == "experiments", where
-        else:
-            assert target <= own, where
+        assert layer_allows(name, mod), where
         if own == 1 and target == 0:  # the environment needs only these of the DCS library
             assert mod in ("dcsjax.validation", "dcsjax.batching"), where
         privates = [n for n in names if n.startswith("_") and n != "__version__"]
@@ -127,6 +151,16 @@ def test_importing_the_library_loads_neither_the_environment_nor_the_experiment(
         "import sim; "
         "assert not [m for m in sys.modules if m.startswith('experiments')]; "
         "assert 'gymnax' not in sys.modules"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+
+
+def test_importing_the_experiment_library_loads_no_benchmark():
+    code = (
+        "import sys, experiments.avoidance; "
+        "bad = [m for m in sys.modules if m.startswith('experiments.bench')]; "
+        "assert not bad, bad"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr

@@ -82,7 +82,7 @@ def test_eq16_default_and_old_configs_give_todays_initial_agent_bit_for_bit():
         assert jax.tree.structure(got) == jax.tree.structure(today)
         for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(today)):
             assert x.dtype == y.dtype and np.array_equal(np.asarray(x), np.asarray(y))
-    carry = A.get_program(A.static_of(cfg)).init(A.seed_keys(0, 2), A.build_params(cfg))
+    carry = A.get_program(A.static_of(cfg)).init(A.run_keys(0, 2), A.build_params(cfg))
     for x, y in zip(jax.tree.leaves(carry["agent"]), jax.tree.leaves(today)):
         for seed in range(2):
             assert np.array_equal(np.asarray(x)[seed], np.asarray(y))
@@ -308,7 +308,7 @@ def test_a_new_rules_file_changes_values_not_the_program(tmp_path):
     st = A.static_of(cfg)
     assert st == A.static_of(cfg4) == A.static_of(A.resolve_config(None, []))
     prog = A.get_program(st)
-    keys = A.seed_keys(0, 2)  # as the other tests: one compiled init for rules and pre-training
+    keys = A.run_keys(0, 2)  # as the other tests: one compiled init for rules and pre-training
     eq16 = jax.eval_shape(prog.init, keys, A.build_params(A.resolve_config(None, [])))
     carries = [prog.init(keys, A.build_params(cfg))]
     compiled = prog.init._cache_size()
@@ -390,7 +390,7 @@ def test_pretraining_is_built_once_and_is_the_same_for_every_seed(pretrained, mo
     ):
         assert np.array_equal(np.asarray(x), np.asarray(y))
     prog = A.get_program(A.static_of(cfg))
-    keys = A.seed_keys(0, 2)
+    keys = A.run_keys(0, 2)
     carry = prog.init(keys, params)
     shapes = jax.eval_shape(prog.init, keys, A.build_params(A.resolve_config(None, [])))
     assert jax.tree.structure(carry) == jax.tree.structure(shapes)

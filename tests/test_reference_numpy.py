@@ -440,7 +440,7 @@ def test_a_wrong_reference_is_caught(monkeypatch, seed, patch, field):
 
 def test_numpy_training_loop_runs_the_whole_step():
     from experiments.avoidance import build_params, resolve_config
-    from experiments.avoidance.reference import numpy_training_loop
+    from experiments.bench.reference import numpy_training_loop
 
     params = build_params(resolve_config())
     out = numpy_training_loop(450, seed=0, params=params)

@@ -31,6 +31,7 @@ from dcsjax.reinforce import ReinforceDCS
 from dcsjax.validation import ConfigError
 from experiments import avoidance as A
 from experiments.avoidance import driver
+from experiments.avoidance import setup as setup_mod
 from experiments.avoidance.cli import main as avoidance_main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -542,7 +543,9 @@ BAD_INPUTS = [
 
 @pytest.mark.parametrize(("args", "pattern"), BAD_INPUTS)
 def test_bad_input_gives_one_line_naming_the_problem(tmp_path, capsys, monkeypatch, args, pattern):
-    monkeypatch.setattr(driver, "get_program", lambda *a: pytest.fail("compiled for a bad input"))
+    monkeypatch.setattr(
+        setup_mod, "get_program", lambda *a: pytest.fail("compiled for a bad input")
+    )
     out = tmp_path / "out"
     assert avoidance_main([*SMALL, *args(tmp_path), "--out", str(out)]) == 2
     line = one_error_line(capsys.readouterr().err)

@@ -6,7 +6,7 @@ the same sweep — split in parts, split for memory, sharded over 4 CPU devices,
 a plain ``experiments.avoidance`` run with that configuration.
 
 Batches of at least 6 runs per device are used throughout: XLA's CPU code for very small
-batches can round the last bit of an update differently (see README, "Guarantees").
+batches can round the last bit of an update differently (see docs/reliability.md).
 """
 
 import json
@@ -68,7 +68,7 @@ def test_grid_point_equals_a_plain_run_with_that_config(full, tmp_path):
     cfg = A.resolve_config(
         None, ["beta_mu=3e-4"], seeds=6, trials=12, chunk_steps=200, eval_steps=30, sonar="ideal"
     )
-    run = driver.run(cfg, A.single_job(cfg, tmp_path, 1), log=lambda m: None)
+    run = driver.run(cfg, A.resolve(cfg, tmp_path, n_devices=1), log=lambda m: None)
     arrays, _, _ = A.summarize(cfg, run)
     point = full.sel(beta_mu=3e-4, sonar="ideal")
     n_eval = arrays["eval_speed"].shape[1]
@@ -167,17 +167,17 @@ def test_changing_grid_values_does_not_recompile(full, tmp_path):
     so a grid over other keys compiles its own."""
     base = A.resolve_config(None, [], seeds=6, trials=12, chunk_steps=200, eval_steps=30)
     plan = SW.make_plan(base, SW.parse_grid(["beta_mu=1e-4,3e-4", "sonar=realistic,ideal"]))
-    job = SW.jobs(plan, tmp_path)[0]
-    prog = A.get_program(job.st)
+    job = SW.setups(plan, tmp_path)[0]
+    prog = A.get_program(job.static)
     fn = prog.compiled_chunks[0]  # compiled by the `full` sweep
     before = fn._cache_size()
     plan2 = SW.make_plan(base, SW.parse_grid(["beta_mu=2e-3,5e-3", "sonar=ideal,realistic"]))
-    job2 = SW.jobs(plan2, tmp_path)[0]
-    other = SW.jobs(SW.make_plan(base, SW.parse_grid(["beta_mu=2e-3,5e-3"])), tmp_path)[0]
-    assert other.st != job.st
-    assert job2.st == job.st and A.get_program(job2.st) is prog
-    c = prog.init(job2.skeys, job2.params)
-    keys = driver.chunk_keys(job2.skeys, 0)
+    job2 = SW.setups(plan2, tmp_path)[0]
+    other = SW.setups(SW.make_plan(base, SW.parse_grid(["beta_mu=2e-3,5e-3"])), tmp_path)[0]
+    assert other.static != job.static
+    assert job2.static == job.static and A.get_program(job2.static) is prog
+    c = prog.init(job2.run_keys, job2.params)
+    keys = job2.keys("train")
     prog.chunk(c, keys, job2.params, "sim_train", n_steps=200, learn=True, record=True)
     assert fn._cache_size() == before
 
@@ -229,15 +229,15 @@ def test_logspace_and_dry_run(capsys):
 def test_shared_parameters_step_like_per_run_copies():
     """The leaves no grid point changes are passed once (``Static.shared_params``): the worlds
     among them; the trial records equal those of a per-run copy of every parameter, bit for
-    bit (the benchmark's A/B, ``python -m experiments.bench_train --grid ... --ab``)."""
-    from experiments.avoidance.bench import bench_sweep_ab
-    from experiments.bench_train import parse_args
+    bit (the benchmark's A/B, ``python -m experiments.bench.train --grid ... --ab``)."""
+    from experiments.bench.measure import bench_sweep_ab
+    from experiments.bench.train import parse_args
 
     row = bench_sweep_ab(["sonar=realistic,ideal"], 6, 80, 1, 12)
     assert row["seeds"] == 12 and row["same_trial_records"]
     base = A.resolve_config(None, [], seeds=6, trials=12, chunk_steps=80)
     plan = SW.make_plan(base, SW.parse_grid(["sonar=realistic,ideal"]), n_devices=1)
-    shared = set(SW.jobs(plan, Path("unused"))[0].st.shared_params)
+    shared = set(SW.setups(plan, Path("unused"))[0].static.shared_params)
     assert "['sim_train'].world.walls" in shared and "['agent'].beta_mu" in shared
     assert "['sim_train'].cone_width" not in shared  # the sonar presets differ in it
     with pytest.raises(SystemExit):

@@ -297,7 +297,7 @@ def _old_stacked():
 def test_xy_layout_matches_the_stacked_arithmetic():
     """The same formulas; XLA may contract a product and a sum into one fused multiply-add
     in one fusion and not in another, so the stacked and x/y forms agree to an ulp or two
-    (the training records of the experiment stayed bit-identical, README); each stacked
+    (the training records of the experiment stayed bit-identical, docs/performance.md); each stacked
     wrapper equals its x/y core exactly."""
     rng = np.random.default_rng(3)
     a = jnp.asarray(rng.uniform(-3, 3, (40, 2)), jnp.float32)
@@ -339,7 +339,7 @@ def test_xy_layout_matches_the_stacked_arithmetic():
 
 
 def test_bench_train_ab_option():
-    from experiments.bench_train import parse_args
+    from experiments.bench.train import parse_args
 
     args = parse_args(["--seeds", "64", "--ab", "--cull-slots", "17"])
     assert args.ab and args.b_sets == ["run.cull_slots=17"]

@@ -26,18 +26,22 @@ installed ``dcsjax-avoidance``). One concern per module:
 * :mod:`~experiments.avoidance.pretrain` — supervised pre-training on the simulator's wanderer
   (combining learning paradigms, §2);
 * :mod:`~experiments.avoidance.program` — the compiled program (training steps, evaluation);
+* :mod:`~experiments.avoidance.streams` — every random stream, from one table;
+* :mod:`~experiments.avoidance.setup` — a run resolved once (:func:`resolve` →
+  :class:`Setup`: configuration, static part, program, parameters, worlds, keys by stream);
 * :mod:`~experiments.avoidance.driver` — chunks, checkpoints, resume, progress;
 * :mod:`~experiments.avoidance.summary` — the results arrays, the summary, provenance;
 * :mod:`~experiments.avoidance.figures` — the run's plots;
 * :mod:`~experiments.avoidance.results` — loading results (sweep parts merged), agents, rules;
 * :mod:`~experiments.avoidance.outdir` — the results directory and its lock;
 * :mod:`~experiments.avoidance.sweep` — grids of traced parameters as one program;
-* :mod:`~experiments.avoidance.reference` — the training loop in plain NumPy (a baseline);
-* :mod:`~experiments.avoidance.bench`, :mod:`~experiments.avoidance.step_profile` — the
-  training-step benchmark's measurements and where a step's time goes;
 * :mod:`~experiments.avoidance.grid` — the axes and points of a sweep's grid;
 * :mod:`~experiments.avoidance.api` — ``train``, ``evaluate``;
 * :mod:`~experiments.avoidance.cli` — the command line.
+
+The benchmarks and profiles of this library (the training step's throughput, where a step's
+time goes, the plain-NumPy training loop they compare with) are a package of their own,
+:mod:`experiments.bench`, which uses this library; this library does not import it.
 """
 
 from experiments.avoidance.api import (
@@ -60,11 +64,13 @@ from experiments.avoidance.config import (
     static_of,
     validate_config,
 )
-from experiments.avoidance.driver import Job, Stop, seed_keys, single_job
+from experiments.avoidance.driver import Stop
 from experiments.avoidance.pretrain import demonstrations, pretrained_network
 from experiments.avoidance.program import TRIAL_VARS, Program, get_program
 from experiments.avoidance.results import explain, load_agent, load_agents
 from experiments.avoidance.rules import load_rules, rules_path
+from experiments.avoidance.setup import Setup, resolve
+from experiments.avoidance.streams import run_keys
 from experiments.avoidance.summary import final_collision_rate, summarize
 from experiments.avoidance.sweep import sweep_or_load
 
@@ -73,8 +79,8 @@ __all__ = [
     "SCHEMA",
     "STATIC_KEYS",
     "TRIAL_VARS",
-    "Job",
     "Program",
+    "Setup",
     "Static",
     "Stop",
     "build_params",
@@ -92,11 +98,11 @@ __all__ = [
     "load_worlds",
     "make_config",
     "pretrained_network",
+    "resolve",
     "resolve_config",
     "resolve_key",
     "rules_path",
-    "seed_keys",
-    "single_job",
+    "run_keys",
     "static_of",
     "summarize",
     "sweep_or_load",

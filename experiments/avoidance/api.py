@@ -13,6 +13,7 @@ argument parsing, Ctrl-C handling and printing.
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 
@@ -20,8 +21,7 @@ import jax
 import numpy as np
 
 from dcsjax import results as R
-from experiments.avoidance import driver
-from experiments.avoidance.build import build_params
+from experiments.avoidance import driver, streams
 from experiments.avoidance.config import (
     DEFAULTS,
     resolve_config,
@@ -30,8 +30,9 @@ from experiments.avoidance.config import (
     with_defaults,
 )
 from experiments.avoidance.outdir import claim
-from experiments.avoidance.program import EVAL_VARS, get_program
+from experiments.avoidance.program import EVAL_VARS
 from experiments.avoidance.results import explain, load_agents
+from experiments.avoidance.setup import resolve
 from experiments.avoidance.summary import provenance, summarize
 
 
@@ -41,8 +42,6 @@ def make_config(config: dict | str | Path | None = None, **settings) -> dict:
     ``seeds=8``, ``beta_mu=3e-4``, or ``section__key=value``)."""
     if isinstance(config, str | Path):
         return resolve_config(config, **settings)
-    import copy
-
     base = copy.deepcopy(DEFAULTS)
     if config is not None:
         update_config(base, config)
@@ -97,7 +96,7 @@ def train(
         )
         run = driver.run(
             cfg,
-            driver.single_job(cfg, odir),
+            resolve(cfg, odir),
             resume=resume,
             log=say,
             stop_after_chunks=stop_after_chunks,
@@ -141,12 +140,11 @@ def evaluate(
     ``source``: a run directory (its checkpoint's controllers and its configuration), or an
     ``AgentState`` with a leading seed axis (from ``train(..., return_agents=True)``) together
     with its ``config``. ``steps``: controller steps per seed (default ``run.eval_steps``);
-    ``world``: ``"test"`` or ``"train"``; ``root_seed``: the evaluation's own random stream.
+    ``world``: ``"test"`` or ``"train"``; ``root_seed``: the runs' keys the evaluation's
+    episodes derive from (episode ``(0, 0)`` of each run's ``reeval`` stream).
     Returns an :class:`xarray.Dataset` over ``seed`` of :data:`EVAL_VARS` (speed in m/s,
     collisions, distance in m, collisions per 100 m, whether the criterion is met).
     """
-    import dataclasses
-
     import xarray as xr
 
     from dcsjax.validation import ConfigError, check_choice, check_int
@@ -162,12 +160,13 @@ def evaluate(
         "evaluate: steps", cfg["run"]["eval_steps"] if steps is None else steps, lo=1
     )
     n = int(np.asarray(agents.step).shape[0])
-    st = dataclasses.replace(static_of(cfg), n_seeds=n, eval_steps=n_steps)
-    params = build_params(cfg)
+    cfg = update_config(copy.deepcopy(cfg), {"run": {"root_seed": root_seed}})
+    s = resolve(cfg, n_devices=1, n_seeds=n, eval_steps=n_steps)
+    params = s.params
     if world == "train":
         params = dict(params, sim_test=params["sim_train"])
-    keys = driver.seed_keys(root_seed, n)
-    tot = get_program(st).evaluate({"agent": jax.device_put(agents)}, keys, params)
+    keys = streams.episode_keys(s.keys("reeval"), 0, 1)[:, 0]
+    tot = s.program.evaluate({"agent": jax.device_put(agents)}, keys, params)
     return xr.Dataset(
         {k: (("seed",), np.asarray(tot[k])) for k in EVAL_VARS},
         coords={"seed": np.arange(n)},
@@ -195,18 +194,17 @@ def evaluate_initial(config: dict | str | Path | None = None, **settings):
     from experiments.avoidance.summary import FINAL_COORDS, final_arrays
 
     cfg = make_config(config, **settings)
-    job = driver.single_job(cfg, None, n_devices=1)
-    prog = get_program(job.st)
-    carry = prog.init(job.skeys, job.params)
-    totals = run_final_evaluation(prog, carry["agent"], job.params, job.skeys, cfg)
+    s = resolve(cfg, n_devices=1)
+    carry = s.program.init(s.run_keys, s.params)
+    totals = run_final_evaluation(s.program, carry["agent"], s.params, s.run_keys, cfg)
     # the results' own variables of the final evaluation (final_*, learned_at_end)
     arrays, dims, summary = {}, {}, {}
-    run = {"final": jax.tree.map(np.asarray, totals), "params": job.params}
+    run = {"final": jax.tree.map(np.asarray, totals), "params": s.params}
     final_arrays(run, cfg, arrays, dims, summary)
     coords = {c: arrays.pop(c) for c in FINAL_COORDS}
     return xr.Dataset(
         {k: (dims[k], v) for k, v in arrays.items()},
-        coords={"seed": np.arange(job.n_real), **coords},
+        coords={"seed": np.arange(s.n_real), **coords},
         attrs={"config": json.dumps(cfg), "summary": json.dumps(summary)},
     )
 

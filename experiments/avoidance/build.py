@@ -67,13 +67,14 @@ def controller(
     )
 
 
-def build_params(cfg: dict, check_only: bool = False):
-    """Traced parameters (validated by the libraries, which name their fields)."""
+def build_params(cfg: dict, check_only: bool = False, worlds: tuple | None = None):
+    """Traced parameters (validated by the libraries, which name their fields); ``worlds``:
+    the (training, test) worlds of :func:`load_worlds`, when they are loaded already."""
     agent = ReinforceParams.create(dcs=DCSParams.create(**cfg["dcs"]), **cfg["reinforce"])
     s = {k: v for k, v in cfg["sim"].items() if k != "sonar" and v is not None}
     s["reward_collision"] = cfg["reward"]["collision"]
     s["reward_progress"] = cfg["reward"]["progress"]
-    train, test = load_worlds(cfg)
+    train, test = load_worlds(cfg) if worlds is None else worlds
     cull = cfg["run"]["cull_slots"]
 
     def make(w, which):

@@ -114,10 +114,10 @@ def use_cpu_devices(n: int) -> None:
 
     **[decision]** Opt-in, not the default: the split changes each device's batch shape, and
     XLA's CPU code may round the last bit of an update differently per batch shape (see the
-    README's guarantees), so a default tied to the machine's core count would make the same
+    docs/reliability.md), so a default tied to the machine's core count would make the same
     command give other (equally valid) trajectories on another machine. On the 2-core
     development machine two devices made the training step 1.7x faster at 1024 seeds
-    (``python -m experiments.bench_train --devices 2``), because XLA's own threading of the
+    (``python -m experiments.bench.train --devices 2``), because XLA's own threading of the
     many small per-step operations keeps two cores only partly busy.
 
     Sets ``XLA_FLAGS`` before JAX starts its backend; refuses a conflicting flag already in

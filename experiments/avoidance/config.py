@@ -111,8 +111,8 @@ _DCS_HELP = {
     "err_threshold": "error-driven insertion threshold",
     "act_threshold": "distance-driven insertion threshold",
 }
-# [decision] DCS widths and rates calibrated to the 8-D sonar space (readings 0.2-2 m, DESIGN
-# §9); DCSParams' own defaults suit inputs of unit scale
+# [decision] DCS widths and rates calibrated to the 8-D sonar space (readings 0.2-2 m,
+# docs/design.md §9); DCSParams' own defaults suit inputs of unit scale
 _DCS_FOR_SONAR = {"d": 1.0, "eps_b": 0.01, "eps_n": 0.001, "err_threshold": 5e4}
 # the simulator fields a user may set from the experiment (None: the sonar preset's value)
 _SIM_KEYS = {
@@ -274,9 +274,10 @@ _KEYS: list[Key] = [
     ),
     # [decision] the final evaluation (experiments.avoidance.evaluation): K episodes per seed
     # and condition, of run.eval_steps steps each, from K start poses (sim.free_poses). K = 32
-    # from the split-half study of python -m experiments.eval_variance (README): with 150 s
-    # episodes two disjoint sets of K episodes agree on a seed's verdict 65 % of the time at
-    # K = 1, 82 % at K = 16 and 85 % at K = 32; longer episodes buy about as much per step
+    # from the split-half study of python -m experiments.bench.eval_variance (docs/results.md):
+    # with 150 s episodes two disjoint sets of K episodes agree on a seed's verdict 65 % of the
+    # time at K = 1, 82 % at K = 16 and 85 % at K = 32; longer episodes buy about as much per
+    # step
     Key("evaluation", "episodes", 32, True, "int", (0, 10_000), help="episodes per seed (0: none)"),
     Key("evaluation", "pose_seed", 0, True, "int", (0, 2**31 - 1), help="seed of the start poses"),
     # [decision] the periodic check: the final evaluation's headline condition (mean action,
@@ -550,7 +551,7 @@ class Static:
     # run. A sweep shares every leaf that no grid point (of its part) changes: with per-run
     # copies of the worlds and of the fixed hyper-parameters a training chunk of a sonar
     # sweep took 12 % and its evaluation 38 % longer than a plain run of the same batch;
-    # shared, 3 % and 19 % (192 runs, one device; `python -m experiments.bench_train --grid
+    # shared, 3 % and 19 % (192 runs, one device; `python -m experiments.bench.train --grid
     # ... --ab`).
     shared_params: tuple[str, ...] = ()
     # > 1: the run axis is split over this many local devices with ``jax.shard_map``; each

@@ -1,84 +1,37 @@
 """The host driver: chunks of the compiled program, evaluations, checkpoints, progress.
 
-:func:`run` trains (or resumes) a :class:`Job` chunk by chunk. A checkpoint is written after
-every chunk when the job has a checkpoint path; SIGINT is turned into "finish the chunk, write
-the checkpoint, stop" only when the caller asks (the command line does; a notebook does not).
+:func:`run` trains (or resumes) a :class:`~experiments.avoidance.setup.Setup` chunk by chunk.
+A checkpoint is written after every chunk when the setup has a checkpoint path; SIGINT is
+turned into "finish the chunk, write the checkpoint, stop" only when the caller asks (the
+command line does; a notebook does not).
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import math
 import signal
 import time
-from pathlib import Path
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from dcsjax import results as R
-from experiments.avoidance.build import build_params
-from experiments.avoidance.config import Static, static_of, with_defaults
+from experiments.avoidance import streams
+from experiments.avoidance.config import with_defaults
 from experiments.avoidance.evaluation import run_check, run_final_evaluation
-from experiments.avoidance.program import get_program
+from experiments.avoidance.setup import Setup, pad_runs
 from experiments.avoidance.summary import criterion_counts
 
 
-def seed_keys(root_seed: int, n: int):
-    """Per-run keys ``fold_in(root, seed)``: adding seeds leaves existing runs unchanged."""
-    root = jax.random.PRNGKey(root_seed)
-    return jax.vmap(lambda i: jax.random.fold_in(root, i))(np.arange(n))
-
-
-def chunk_keys(skeys, chunk: int, salt: int = 0):
-    """The keys of chunk ``chunk`` (``salt`` 1: its evaluation)."""
-    return jax.vmap(lambda k: jax.random.fold_in(jax.random.fold_in(k, chunk), salt))(skeys)
+def eval_keys(skeys, chunk: int):
+    """The episode key of each run's evaluation after chunk ``chunk`` (the ``eval`` stream)."""
+    return streams.episode_keys(streams.stream(skeys, "eval"), chunk, 1)[:, 0]
 
 
 class Stop(Exception):
     """Raised by :func:`run` after ``stop_after_chunks`` chunks (tests of resuming)."""
-
-
-@dataclasses.dataclass
-class Job:
-    """One compiled batch of runs: ``n_real`` runs (the rest pads the batch to a multiple of the
-    device count and is dropped from the results), their keys and traced parameters;
-    ``ckpt``: where its checkpoint goes (``None``: kept in memory only)."""
-
-    st: Static
-    params: Any
-    skeys: Any
-    n_real: int
-    ckpt: Path | None
-    label: str = ""
-
-
-def local_devices() -> int:
-    return jax.local_device_count()
-
-
-def pad_runs(tree, n_pad: int):
-    """Repeat the last run ``n_pad`` times along the leading axis (padding for sharding).
-    [decision] Padding runs duplicate the last real run, so checkpoints hold only the real runs
-    (``[:n_real]``) and a run can resume on a different number of devices."""
-    if n_pad == 0:
-        return tree
-    return jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], n_pad, 0)]), tree)
-
-
-def single_job(cfg: dict, out: Path | None, n_devices: int | None = None) -> Job:
-    """The job of one configuration: every seed shares one parameter set; the seeds are split
-    over the local devices (padded to a multiple of their number)."""
-    st = static_of(cfg)
-    n = st.n_seeds
-    n_dev = min(n_devices or local_devices(), n)
-    n_pad = -n % n_dev
-    st = dataclasses.replace(st, n_seeds=n + n_pad, n_devices=n_dev)
-    skeys = pad_runs(seed_keys(cfg["run"]["root_seed"], n), n_pad)
-    return Job(st, build_params(cfg), skeys, n, None if out is None else out / "checkpoint")
 
 
 @contextlib.contextmanager
@@ -105,15 +58,15 @@ def _sigint_to_flag(enabled: bool, log):
         signal.signal(signal.SIGINT, old)
 
 
-def _resume_state(job: Job, prog, check_cfg: dict, n_chunks_max: int, log, prefix: str):
-    """The carry, evaluations, first chunk and earlier wall time from the job's checkpoint."""
-    real = lambda tree: jax.tree.map(lambda x: x[: job.n_real], tree)  # noqa: E731
-    template = real(jax.device_get(prog.init(job.skeys, job.params)))
-    carry, meta = R.load_checkpoint(job.ckpt, template)
-    carry = pad_runs(carry, job.st.n_seeds - job.n_real)
+def _resume_state(setup: Setup, check_cfg: dict, n_chunks_max: int, log, prefix: str):
+    """The carry, evaluations, first chunk and earlier wall time from the checkpoint."""
+    ckpt = setup.checkpoint
+    template = setup.real(jax.device_get(setup.program.init(setup.run_keys, setup.params)))
+    carry, meta = R.load_checkpoint(ckpt, template)
+    carry = pad_runs(carry, setup.static.n_seeds - setup.n_real)
     if with_defaults(meta.get("config")) != check_cfg:
         raise R.ResultsError(
-            f"{job.ckpt.parent}: the checkpoint was written with a different configuration; "
+            f"{ckpt.parent}: the checkpoint was written with a different configuration; "
             "resume with the same options (the saved config is in config.json)"
         )
     saved_chunk, evals = meta.get("chunk"), meta.get("evals")
@@ -124,7 +77,7 @@ def _resume_state(job: Job, prog, check_cfg: dict, n_chunks_max: int, log, prefi
         or len(evals) != saved_chunk + 1
     ):
         raise R.ResultsError(
-            f"{job.ckpt.with_suffix('.json')}: chunk {saved_chunk!r} does not match its "
+            f"{ckpt.with_suffix('.json')}: chunk {saved_chunk!r} does not match its "
             "evaluations (edited or damaged?); refusing to resume from it"
         )
     log(
@@ -136,30 +89,33 @@ def _resume_state(job: Job, prog, check_cfg: dict, n_chunks_max: int, log, prefi
 
 def run(
     cfg: dict,
-    job: Job,
+    setup: Setup,
     resume: bool = False,
     log=print,
     stop_after_chunks=None,
     check_cfg: dict | None = None,
     handle_sigint: bool = False,
 ) -> dict:
-    """Run (or resume) ``job``; checkpoint after every chunk (if ``job.ckpt``); return
-    ``{carry, evals, wall_seconds, prog, params, skeys}`` (host arrays of the real runs).
+    """Run (or resume) ``setup``; checkpoint after every chunk (if ``setup.checkpoint``);
+    return ``{carry, evals, wall_seconds, prog, params, skeys}`` (host arrays of the real runs;
+    ``skeys``: their run keys).
 
     ``check_cfg`` is what a checkpoint must have been written with (default ``cfg``)."""
     check_cfg = cfg if check_cfg is None else check_cfg
-    st, params, skeys, n_real = job.st, job.params, job.skeys, job.n_real
-    prog = get_program(st)
+    st, params, skeys, n_real = setup.static, setup.params, setup.run_keys, setup.n_real
+    prog = setup.program
     max_steps = cfg["run"]["max_steps"] or st.trials * 201 + 1
     n_chunks_max = math.ceil(max_steps / st.chunk_steps)
-    prefix = f"{job.label} " if job.label else ""
-    real = lambda tree: jax.tree.map(lambda x: x[:n_real], tree)  # noqa: E731
-    if resume and job.ckpt is not None and job.ckpt.with_suffix(".json").exists():
+    prefix = f"{setup.label} " if setup.label else ""
+    real = setup.real
+    ckpt = setup.checkpoint
+    if resume and ckpt is not None and ckpt.with_suffix(".json").exists():
         carry, evals, chunk0, wall_before = _resume_state(
-            job, prog, check_cfg, n_chunks_max, log, prefix
+            setup, check_cfg, n_chunks_max, log, prefix
         )
     else:
         carry, evals, chunk0, wall_before = prog.init(skeys, params), [], 0, 0.0
+    train_keys = setup.keys("train")
     t_start = time.perf_counter()
     with _sigint_to_flag(handle_sigint, log) as interrupted:
         chunk = chunk0
@@ -167,14 +123,20 @@ def run(
             chunk = n_chunks_max + 1  # resumed a finished run: nothing left to train
         while chunk < n_chunks_max:
             t0 = time.perf_counter()
-            # per-run keys; each step folds in the run's step count
+            # the runs' train streams; each step folds in the run's step count
             carry = prog.chunk(
-                carry, skeys, params, "sim_train", n_steps=st.chunk_steps, learn=True, record=True
+                carry,
+                train_keys,
+                params,
+                "sim_train",
+                n_steps=st.chunk_steps,
+                learn=True,
+                record=True,
             )
             trials = np.asarray(carry["trial"])[:n_real]
             ev = {"chunk": chunk, "trials": trials.tolist()}
             if st.eval_steps > 0:
-                e = prog.evaluate(carry, chunk_keys(skeys, chunk, 1), params)
+                e = prog.evaluate(carry, eval_keys(skeys, chunk), params)
                 ev.update({k: np.asarray(v)[:n_real].tolist() for k, v in e.items()})
             every = cfg["evaluation"]["check_every"]
             if st.check_episodes and (chunk + 1) % every == 0:
@@ -197,9 +159,9 @@ def run(
                 f"diverged {int(div.sum())} | {stopped}"
                 f"{st.chunk_steps * st.n_seeds / dt:,.0f} agent-steps/s",
             )
-            if job.ckpt is not None:
+            if ckpt is not None:
                 R.save_checkpoint(
-                    job.ckpt,
+                    ckpt,
                     real(carry),
                     {
                         "chunk": chunk,

@@ -20,11 +20,11 @@ and collisions per 100 m ≤ ``criterion.collisions_per_100m`` — on its pooled
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 import sim
+from experiments.avoidance import streams
 from experiments.avoidance.build import load_worlds
 from experiments.avoidance.program import at
 
@@ -39,15 +39,16 @@ CONDITIONS = {
 }
 HEADLINE = "test_mean"
 N_BOOT = 1000
-BOOT_SEED = 20261215  # [decision] a fixed seed: the intervals are reproducible
+BOOT_SEED = streams.SEEDS["bootstrap"]  # [decision] a fixed seed: reproducible intervals
 
 
-def poses_of(cfg: dict, k: int | None = None) -> dict:
+def poses_of(cfg: dict, k: int | None = None, worlds: tuple | None = None) -> dict:
     """The K start poses per world (the same for every seed and every grid point); ``k``
-    defaults to ``evaluation.episodes``."""
+    defaults to ``evaluation.episodes``; ``worlds``: the (training, test) worlds, when they
+    are loaded already."""
     k = cfg["evaluation"]["episodes"] if k is None else k
     seed = cfg["evaluation"]["pose_seed"]
-    train, test = load_worlds(cfg)
+    train, test = load_worlds(cfg) if worlds is None else worlds
     return {
         "sim_train": sim.free_poses(train, k, seed=seed),
         "sim_test": sim.free_poses(test, k, seed=seed + 1),
@@ -93,12 +94,9 @@ def run_final_evaluation(prog, agents, params, skeys, cfg: dict) -> dict:
         zip(("sim_train", "sim_test"), same_slots(params["sim_train"], params["sim_test"]))
     )
     out = {}
+    final = streams.stream(skeys, "final")
     for i, (name, (world, policy)) in enumerate(CONDITIONS.items()):
-        keys = jax.vmap(
-            lambda kk, i=i: jax.vmap(
-                lambda e: jax.random.fold_in(jax.random.fold_in(kk, 977 + i), e)
-            )(jnp.arange(k))
-        )(skeys)
+        keys = streams.episode_keys(final, i, k)
         out[name] = prog.run_episodes(
             policy, agents, agent_p, worlds[world], poses[world], keys, n_steps, world
         )
@@ -113,11 +111,7 @@ def run_check(prog, agents, params, skeys, cfg: dict, index: int) -> dict:
     k = cfg["evaluation"]["check_episodes"]
     world, policy = CONDITIONS[HEADLINE]
     n = skeys.shape[0]
-    keys = jax.vmap(
-        lambda kk: jax.vmap(
-            lambda e: jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(kk, 1999), index), e)
-        )(jnp.arange(k))
-    )(skeys)
+    keys = streams.episode_keys(streams.stream(skeys, "check"), index, k)
     tot = prog.run_episodes(
         policy,
         agents,

@@ -8,6 +8,7 @@ import jax
 import numpy as np
 
 from dcsjax.stats import moving_average, quantile_band
+from experiments.avoidance import streams
 from experiments.avoidance.build import load_worlds
 from sim import render
 
@@ -79,14 +80,15 @@ def write_plots(out: Path, cfg: dict, arrays: dict, run: dict, log=print) -> Non
 
     # Fig. 5 analogues: seed 0 at the start of training / after training in the test world
     prog, params = run["prog"], run["params"]
-    key0 = run["skeys"][0]
+    traj = streams.stream(run["skeys"][:1], "trajectory")
+    k_start, k_end = (streams.episode_keys(traj, i, 1)[0, 0] for i in (0, 1))
     agent0 = jax.tree.map(
         lambda x: x[0], jax.jit(prog.init_runs)(run["skeys"][:1], params)["agent"]
     )
     trained = jax.tree.map(lambda x: np.asarray(x)[0], run["carry"]["agent"])
     trained = trained.replace(prev_valid=np.zeros((), bool))
-    p0, c0 = prog.trajectory(agent0, params, "sim_train", key0, 600, True)
-    p1, c1 = prog.trajectory(trained, params, "sim_test", key0, 600, False)
+    p0, c0 = prog.trajectory(agent0, params, "sim_train", k_start, 600, True)
+    p1, c1 = prog.trajectory(trained, params, "sim_test", k_end, 600, False)
     train_w, test_w = load_worlds(cfg)
     fig, axes = plt.subplots(1, 2, figsize=(11, 5.5), layout="constrained")
     for ax, w, p, col, title in [

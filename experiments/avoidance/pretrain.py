@@ -51,13 +51,14 @@ from dcsjax.network import DCSConfig, DCSParams, DCSState
 from dcsjax.reinforce import ReinforceDCS
 from dcsjax.supervised import Supervised, SupervisedParams
 from dcsjax.validation import check_int
+from experiments.avoidance import streams
 
 # [decision] 16 demonstration robots, each from its own pose of sim.free_poses (pose 0 is the
 # world's start), so the demonstrations cover the training world, not one trajectory
 N_POSES = 16
 # [decision] one fixed seed for the demonstrations' start poses, sonar noise and shuffling:
 # the pre-trained controller is the same for every seed of a run and every run
-SEED = 0
+SEED = streams.SEEDS["pretrain"]
 # [decision] the supervised rule's own rates and thresholds (not the controller's, which are
 # calibrated to TD errors of -100): steps as the probe problems' (dcsjax.probes), in units of
 # (m/s, rad/s) squared errors; d, alpha and theta are the controller's (the readout and the
@@ -99,12 +100,13 @@ def _drive(env: sim.LabmateEnv, steps: int):
             def start(k, pose):
                 # [decision] each robot starts at its pose itself (no heading jitter)
                 at = p.replace(world=p.world.replace(start=pose), heading_jitter=0.0 * p.dt)
-                return env.reset(jax.random.fold_in(k, 1), at)[1]
+                return env.reset(streams.reset_key(k), at)[1]
 
             states = jax.vmap(start)(keys, poses)
+            base = jax.vmap(streams.step_base)(keys)
 
             def body(states, t):
-                kt = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)
+                kt = jax.vmap(lambda k: jax.random.fold_in(k, t))(base)
                 obs = states.readings
                 u = jax.vmap(wander_policy, in_axes=(0, None))(obs, p)
                 _, states, _, _, _ = env.batch_step(kt, states, u, p)

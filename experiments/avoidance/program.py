@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import sim
+from experiments.avoidance import streams
 from experiments.avoidance.build import controller, initial_agent, sim_config
 from experiments.avoidance.config import Static
 
@@ -169,11 +170,11 @@ class Program:
     # ---- state ------------------------------------------------------------------------------
 
     def init_runs(self, seed_keys, params):
-        """Per-run initial carry (vmapped over runs): eq. 16's agent, the robot reset in the
-        training world."""
+        """Per-run initial carry (vmapped over runs) from the run keys: eq. 16's agent, the
+        robot reset in the training world (the run's ``init`` stream)."""
 
         def one(key, p):
-            k = jax.random.fold_in(key, 7)
+            k = jax.random.fold_in(key, streams.RUN_STREAMS["init"])
             agent = initial_agent(self.ctl, p)
             c = fresh_carry(self.env, k, agent, p["sim_train"], self.st.trials)
             if self.st.check_episodes:
@@ -186,8 +187,9 @@ class Program:
     # ---- one chunk of loop iterations over all seeds -------------------------------------------
 
     def steps(self, carry, keys, params, sim_key, n_steps: int, learn: bool, record: bool):
-        """``n_steps`` iterations for every seed; ``keys[S, 2]`` per-run keys (step ``s`` of a
-        run draws from ``fold_in(key, s)``, ``s`` counted in the carry)."""
+        """``n_steps`` iterations for every seed; ``keys[S, 2]`` per-run step bases (step ``s``
+        of a run draws from ``split(fold_in(key, s), 3)``, ``s`` counted in the carry: in
+        training the run's ``train`` stream, :func:`streams.step_keys`)."""
         ctl, env, target = self.ctl, self.env, self.st.trials
         p_sim = params[sim_key]
         p_agent = params["agent"]
@@ -197,9 +199,7 @@ class Program:
         def body(c, t):
             # [decision] the step's key folds in the run's own step count, not the position in
             # the chunk, so the training records do not depend on the chunk size
-            k = jax.vmap(lambda kk, s: jax.random.split(jax.random.fold_in(kk, s), 3))(
-                keys, c["steps"]
-            )
+            k = streams.step_keys(keys, c["steps"])
             k_agent, k_env, k_or = k[:, 0], k[:, 1], k[:, 2]
             active = c["trial"] < target if record else jnp.ones((n,), bool)
             learns = active & learn
@@ -300,18 +300,19 @@ class Program:
         return self._finish_eval(tot, params)
 
     def eval_runs(self, agents, keys, params):
-        """Totals (collisions, distance, steps) of ``eval_steps`` frozen steps per run."""
+        """Totals (collisions, distance, steps) of ``eval_steps`` frozen steps per run;
+        ``keys[R, 2]``: one episode key per run (:func:`streams.episode_keys`)."""
 
         def start(key, agent, p):
-            return fresh_carry(self.env, jax.random.fold_in(key, 11), agent, p["sim_test"])
+            return fresh_carry(self.env, streams.reset_key(key), agent, p["sim_test"])
 
         ev = jax.vmap(start, in_axes=(0, 0, self.axes(params)))(keys, agents, params)
+        base = jax.vmap(streams.step_base)(keys)
 
         # count collisions/distance with an accumulator outside the trial records
         def body(c, t):
             st, tot = c
-            kt = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)
-            st2 = self.steps(st, kt, params, "sim_test", 1, False, False)
+            st2 = self.steps(st, base, params, "sim_test", 1, False, False)
             coll = st2["terminal"] & ~st["done"]
             dist = st2["acc"]["dist"] - jnp.where(st["done"], 0.0, st["acc"]["dist"])
             tot = {
@@ -351,7 +352,9 @@ class Program:
         into :data:`POLICIES`): the controller's mean action u = μ, a sampled action
         u ~ N(μ, σ²) (eq. 10), or the simulator's hand-coded wanderer. ``agents`` and
         ``p_agent`` have a leading run axis; ``p_sim`` (``params[sim_key]``, or a world padded
-        from it) has the run axes :meth:`axes` gives; ``keys[R, K, 2]``. Returns totals
+        from it) has the run axes :meth:`axes` gives; ``keys[R, K, 2]`` episode keys
+        (:func:`streams.episode_keys`: the reset draws from :func:`streams.reset_key`, step
+        ``t`` from ``fold_in(streams.step_base(key), t)``). Returns totals
         ``{distance, collisions, steps}`` of shape ``[R, K]``. Unjitted; see
         :meth:`run_episodes`."""
         from sim.render import wander_policy
@@ -368,7 +371,7 @@ class Program:
         def start(key, pose, p):
             # [decision] the robot starts at the pose itself (no heading jitter)
             at = p.replace(world=p.world.replace(start=pose), heading_jitter=0.0 * p.dt)
-            return env.reset(jax.random.fold_in(key, 13), at)[1]
+            return env.reset(streams.reset_key(key), at)[1]
 
         def controller(agent, pa, obs, key):
             mu, sigma, _, _ = ctl.policy(agent, obs, pa)
@@ -377,10 +380,11 @@ class Program:
         act = jax.vmap(jax.vmap(controller, in_axes=(None, None, 0, 0)), in_axes=(0, 0, 0, 0))
         wander = jax.vmap(wander_policy, in_axes=(0, p_ax))
         states = jax.vmap(start, in_axes=(0, 0, p_ax))(kflat, pose, p_flat)
+        base = jax.vmap(streams.step_base)(kflat)
 
         def body(c, t):
             states, tot = c
-            kt = jax.vmap(lambda kk: jax.random.split(jax.random.fold_in(kk, t)))(kflat)
+            kt = jax.vmap(lambda kk: jax.random.split(jax.random.fold_in(kk, t)))(base)
             obs = states.readings
             u = act(agents, p_agent, obs.reshape(r, k, -1), kt[:, 0].reshape(r, k, 2))
             u = jnp.where(which == 2, wander(obs, p_flat), u.reshape(b, -1))
@@ -425,18 +429,18 @@ class Program:
 
     def trajectory(self, agent, params, sim_key: str, key, n_steps: int, learn: bool):
         """Poses and collision flags of one robot driven by ``agent`` (a single seed's
-        AgentState) for ``n_steps`` steps in ``params[sim_key]``'s world (host arrays)."""
+        AgentState) for ``n_steps`` steps in ``params[sim_key]``'s world (host arrays);
+        ``key``: an episode key (:func:`streams.episode_keys`)."""
         c = jax.tree.map(
             lambda x: x[None],
-            fresh_carry(self.env, jax.random.fold_in(key, 3), agent, params[sim_key]),
+            fresh_carry(self.env, streams.reset_key(key), agent, params[sim_key]),
         )
-        keys = key[None]
+        base = streams.step_base(key)[None]
 
         @jax.jit
         def run(c):
             def body(c, t):
-                kt = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)
-                c2 = self.steps(c, kt, params, sim_key, 1, learn, False)
+                c2 = self.steps(c, base, params, sim_key, 1, learn, False)
                 return c2, (c2["sim"].pose[0], c2["terminal"][0])
 
             return jax.lax.scan(body, c, jnp.arange(n_steps))[1]

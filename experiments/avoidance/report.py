@@ -60,12 +60,13 @@ from dcsjax.stats import (
 from dcsjax.validation import ConfigError
 from experiments.avoidance.compare import markdown_table
 from experiments.avoidance.results import load
+from experiments.avoidance.streams import SEEDS
 
 TRAPPED_RUN = 20  # trials of <= 2 steps in a row (summary.trapped_runs)
 # the science issue's goal: a useful policy, faster than the criterion's 0.1 m/s
 GOAL_SPEED = 0.2  # m/s, mean action, test world, final evaluation
 GOAL_COLLISIONS = 5.0  # per 100 m
-BOOT_SEED = 20261215
+BOOT_SEED = SEEDS["bootstrap"]
 
 
 def conditions(path: Path) -> list[tuple[dict, object]]:

@@ -19,8 +19,7 @@ from dcsjax import fuzzy
 from dcsjax import results as R
 from dcsjax.results import ResultsError, pad_last_axis
 from dcsjax.validation import ConfigError
-from experiments.avoidance.config import static_of, with_defaults
-from experiments.avoidance.program import get_program
+from experiments.avoidance.config import with_defaults
 
 
 def _result_dirs(path) -> list[Path]:
@@ -141,16 +140,12 @@ def read_config(out) -> dict:
 def load_agents(out):
     """``(config, agents)``: the configuration and every seed's trained controller (an
     ``AgentState`` with a leading seed axis, host arrays) from the run's checkpoint."""
-    from experiments.avoidance.build import build_params
-    from experiments.avoidance.driver import seed_keys
+    from experiments.avoidance.setup import resolve
 
-    cfg = read_config(out)
-    st = static_of(cfg)
-    prog = get_program(st)
-    params = build_params(cfg)
-    template = jax.device_get(prog.init(seed_keys(cfg["run"]["root_seed"], st.n_seeds), params))
+    s = resolve(read_config(out), n_devices=1)
+    template = jax.device_get(s.program.init(s.run_keys, s.params))
     carry, _ = R.load_checkpoint(Path(out) / "checkpoint", template)
-    return cfg, carry["agent"]
+    return s.config, carry["agent"]
 
 
 def load_agent(out, seed: int):

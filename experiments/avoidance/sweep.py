@@ -45,10 +45,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+import jax
 import numpy as np
 
-from experiments.avoidance import driver
-from experiments.avoidance.build import build_params
+from experiments.avoidance import driver, streams
+from experiments.avoidance.build import build_params, load_worlds
 from experiments.avoidance.compare import markdown_table
 from experiments.avoidance.config import (
     Static,
@@ -64,6 +65,7 @@ from experiments.avoidance.grid import (
     stack_params,
 )
 from experiments.avoidance.program import by_sharing, get_program
+from experiments.avoidance.setup import Setup, pad_runs
 from experiments.avoidance.summary import final_collision_rate, summarize
 
 # keys that change shapes or the compiled program (the schema's static keys) are not a grid
@@ -74,17 +76,15 @@ MEMORY_FACTOR = 3.0
 
 def bytes_per_run(st: Static, params_one) -> int:
     """Bytes of one run's loop state (from shapes only; nothing is computed)."""
-    import jax
 
     prog = get_program(dataclasses.replace(st, n_seeds=1, batched=False, n_devices=1))
-    shapes = jax.eval_shape(prog.init_runs, driver.seed_keys(0, 1), params_one)
+    shapes = jax.eval_shape(prog.init_runs, streams.run_keys(0, 1), params_one)
     return int(sum(np.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(shapes)))
 
 
 def memory_budget(max_memory_gb: float | None) -> int:
     """[decision] default budget: half of the smallest local device's memory limit (GPU), or
     half of the machine's physical memory (CPU)."""
-    import jax
 
     if max_memory_gb is not None:
         return int(max_memory_gb * 2**30)
@@ -158,7 +158,7 @@ def make_plan(
     bounds = np.linspace(0, len(cfgs), n + 1).round().astype(int)
     points = list(range(bounds[i], bounds[i + 1]))
     s = base["run"]["seeds"]
-    n_dev = max(1, min(n_devices or driver.local_devices(), len(points) * s))
+    n_dev = max(1, min(n_devices or jax.local_device_count(), len(points) * s))
     st = static_of(base)
     per_run = bytes_per_run(st, build_params(cfgs[0]))
     budget = memory_budget(max_memory_gb)
@@ -171,11 +171,11 @@ def make_plan(
     return Plan(axes, cfgs, points, part, s, n_dev, n_prog, per_prog, per_run, budget)
 
 
-def jobs(plan: Plan, out: Path, share: bool = True) -> list[driver.Job]:
-    """The programs of this part: equal batch sizes (the last padded), so one compilation.
+def setups(plan: Plan, out: Path, share: bool = True) -> list[Setup]:
+    """The programs of this part, one :class:`Setup` each: equal batch sizes (the last
+    padded), so one compilation.
     ``share=False``: every run gets its own copy of every traced parameter (the benchmark's
     baseline)."""
-    import jax
 
     base = plan.cfgs[plan.points[0]]
     # the leaves no grid point of this part changes are passed once (the results do not
@@ -183,7 +183,9 @@ def jobs(plan: Plan, out: Path, share: bool = True) -> list[driver.Job]:
     points = [build_params(plan.cfgs[g]) for g in plan.points]
     shared = shared_leaves(points) if share else ()
     params = stack_params(points, plan.n_seeds, shared)
-    keys1 = np.asarray(driver.seed_keys(base["run"]["root_seed"], plan.n_seeds))
+    train, test = load_worlds(base)
+    worlds = {"train": train, "test": test}
+    keys1 = np.asarray(streams.run_keys(base["run"]["root_seed"], plan.n_seeds))
     skeys = np.tile(keys1, (len(plan.points), 1))  # common random numbers: seed s, same key
     st = dataclasses.replace(
         static_of(base),
@@ -198,12 +200,12 @@ def jobs(plan: Plan, out: Path, share: bool = True) -> list[driver.Job]:
         n_real = hi - lo
         pad = plan.runs_per_program - n_real
         p = by_sharing(
-            params, shared, lambda x, a=lo, b=hi, pad=pad: driver.pad_runs(x[a:b], pad), lambda x: x
+            params, shared, lambda x, a=lo, b=hi, pad=pad: pad_runs(x[a:b], pad), lambda x: x
         )
-        keys = driver.pad_runs(jax.numpy.asarray(skeys[lo:hi]), plan.runs_per_program - n_real)
+        keys = pad_runs(jax.numpy.asarray(skeys[lo:hi]), plan.runs_per_program - n_real)
         label = f"[program {k + 1}/{plan.n_programs}]" if plan.n_programs > 1 else ""
         name = "checkpoint" if plan.n_programs == 1 else f"checkpoint-{k}"
-        out_jobs.append(driver.Job(st, p, keys, n_real, out / name, label))
+        out_jobs.append(Setup(base, st, p, worlds, keys, n_real, out / name, label))
     return out_jobs
 
 
@@ -397,7 +399,7 @@ def run_sweep(
             driver.run(
                 base, job, resume=resume, log=log, check_cfg=check, handle_sigint=handle_sigint
             )
-            for job in jobs(plan, out)
+            for job in setups(plan, out)
         ]
         wall = time.perf_counter() - t0
         arrays, meta = combine(base, plan, runs)

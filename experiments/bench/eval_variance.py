@@ -1,6 +1,7 @@
-"""How many evaluation episodes, of what length, can rank a seed? A variance study.
+r"""How many evaluation episodes, of what length, can rank a seed? A variance study.
 
-    python -m experiments.eval_variance --run runs/v32 --episodes 64 --lengths 500,1000,1500,3000
+    python -m experiments.bench.eval_variance --run runs/v32 --episodes 64 \
+        --lengths 500,1000,1500,3000
 
 For the trained controllers of a results directory (``--run``), every seed drives ``--episodes``
 episodes of each length from as many start poses (test world, mean action u = μ, the final
@@ -25,8 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from dcsjax.validation import ConfigError, check_int
-from experiments.avoidance import build_params, get_program, load_agents, seed_keys, static_of
-from experiments.avoidance.evaluation import poses_of
+from experiments.avoidance import load_agents, streams
+from experiments.avoidance.setup import resolve
 
 
 def episodes_of(out: Path, n_episodes: int, length: int) -> dict:
@@ -34,17 +35,12 @@ def episodes_of(out: Path, n_episodes: int, length: int) -> dict:
     mean action) for ``n_episodes`` episodes of ``length`` steps."""
     cfg, agents = load_agents(out)
     cfg = {**cfg, "evaluation": {**cfg["evaluation"], "episodes": n_episodes}}
-    st = static_of(cfg)
-    prog = get_program(st)
-    params = build_params(cfg)
-    n = st.n_seeds
-    keys = jax.vmap(
-        lambda k: jax.vmap(lambda e: jax.random.fold_in(jax.random.fold_in(k, 4242), e))(
-            jnp.arange(n_episodes)
-        )
-    )(seed_keys(cfg["run"]["root_seed"], n))
+    s = resolve(cfg, n_devices=1)
+    prog, params, n = s.program, s.params, s.n_real
+    # fresh evaluation streams of each run (streams: "reeval"), not the final evaluation's
+    keys = streams.episode_keys(s.keys("reeval"), 1, n_episodes)
     agent_p = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), params["agent"])
-    poses = poses_of(cfg)["sim_test"]
+    poses = s.poses()["sim_test"]
     tot = prog.run_episodes(
         "mean", jax.device_put(agents), agent_p, params["sim_test"], poses, keys, length
     )
@@ -84,7 +80,7 @@ def split_half(tot: dict, k: int, n_splits: int, seed: int = 0) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
-        prog="python -m experiments.eval_variance",
+        prog="python -m experiments.bench.eval_variance",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -116,7 +112,9 @@ def main(argv=None) -> int:
             "episodes": e,
             "rows": rows,
             "seconds": time.perf_counter() - t0,
-            "command": " ".join(["python -m experiments.eval_variance", *(argv or sys.argv[1:])]),
+            "command": " ".join(
+                ["python -m experiments.bench.eval_variance", *(argv or sys.argv[1:])]
+            ),
         },
         indent=1,
     )

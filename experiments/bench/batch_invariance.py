@@ -1,6 +1,7 @@
-"""How far a seed's run depends on the batch it shares (prints JSON).
+r"""How far a seed's run depends on the batch it shares (prints JSON).
 
-    python -m experiments.batch_invariance [--batches 1,2,4,6,8,16,64] [--seeds 4] [--trials 200]
+    python -m experiments.bench.batch_invariance [--batches 1,2,4,6,8,16,64] [--seeds 4] \
+        [--trials 200]
 
 Seed ``k`` gets the same key in every batch (``fold_in(root, k)``) and no computation mixes
 runs, so in exact arithmetic its run cannot depend on the other runs. XLA's CPU code, however,
@@ -30,14 +31,15 @@ import numpy as np
 
 def run_batch(n_batch: int, trials: int, chunk_steps: int) -> dict:
     from experiments.avoidance import driver, resolve_config
+    from experiments.avoidance.setup import resolve
 
     cfg = resolve_config(seeds=n_batch, trials=trials, chunk_steps=chunk_steps, eval_steps=0)
-    run = driver.run(cfg, driver.single_job(cfg, None, 1), log=lambda m: None)
+    run = driver.run(cfg, resolve(cfg, n_devices=1), log=lambda m: None)
     return {k: np.asarray(v) for k, v in run["carry"]["buffer"].items()}
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.batch_invariance")
+    ap = argparse.ArgumentParser(prog="python -m experiments.bench.batch_invariance")
     ap.add_argument("--batches", default="1,2,4,6,8,16,64")
     ap.add_argument("--seeds", type=int, default=4, help="seeds compared (the first ones)")
     ap.add_argument("--trials", type=int, default=200)
@@ -94,7 +96,9 @@ def main(argv=None) -> int:
             "jax": jax.__version__,
             "devices": [str(d) for d in jax.devices()],
         },
-        "command": " ".join(["python -m experiments.batch_invariance", *(argv or sys.argv[1:])]),
+        "command": " ".join(
+            ["python -m experiments.bench.batch_invariance", *(argv or sys.argv[1:])]
+        ),
     }
     text = json.dumps(out, indent=1)
     print(text)

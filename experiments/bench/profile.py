@@ -1,6 +1,6 @@
 """Where a training step's time goes: jitted micro-benchmarks of its pieces (the command line:
-``python -m experiments.bench_train --profile``; the rest of the benchmark:
-:mod:`experiments.avoidance.bench`).
+``python -m experiments.bench.train --profile``; the rest of the benchmark:
+:mod:`experiments.bench.measure`).
 
 At ``--profile-batch`` seeds, after a warm-up chunk of training (grown networks, robots
 mid-trial), each piece of a step is jitted on its own as a ``lax.scan`` of ``--profile-steps``
@@ -31,11 +31,10 @@ import numpy as np
 import sim as simlib
 from dcsjax import network as net
 from dcsjax.reinforce import eligibilities
-from experiments.avoidance.bench import make_config
-from experiments.avoidance.build import build_params
-from experiments.avoidance.config import static_of
-from experiments.avoidance.driver import chunk_keys, seed_keys
-from experiments.avoidance.program import TRIAL_VARS, get_program, trial_record
+from experiments.avoidance import streams
+from experiments.avoidance.program import TRIAL_VARS, trial_record
+from experiments.avoidance.setup import resolve
+from experiments.bench.measure import make_config
 from sim import psi
 
 
@@ -55,15 +54,14 @@ def profile(
     """The pieces of one step timed at ``batch`` seeds after ``warm_steps`` of training, each
     as a scan of ``k_steps`` iterations, median of ``repeats`` (see the module docstring)."""
     cfg = make_config(batch, warm_steps, trials, sets)
-    st = static_of(cfg)
-    prog = get_program(st)
-    params = build_params(cfg)
-    skeys = seed_keys(cfg["run"]["root_seed"], batch)
-    carry = prog.init(skeys, params)
+    s = resolve(cfg, n_devices=1)
+    st, prog, params = s.static, s.program, s.params
+    train_keys = s.keys("train")
+    carry = prog.init(s.run_keys, params)
     carry = jax.block_until_ready(
         prog.chunk(
             carry,
-            chunk_keys(skeys, 0),
+            train_keys,
             params,
             "sim_train",
             n_steps=warm_steps,
@@ -74,13 +72,12 @@ def profile(
     trial_rate = float(np.asarray(carry["trial"]).sum()) / (batch * warm_steps)
     ctl, env = prog.ctl, prog.env
     p_agent, p_sim = params["agent"], params["sim_train"]
-    # per-iteration keys, precomputed: [K, B, 3, 2] as the chunk derives them
-    base = chunk_keys(skeys, 1)
+    # per-iteration keys, precomputed: [K, B, 3, 2] as the chunk derives them (the steps
+    # after the warm-up's, of each run's train stream)
+    steps0 = carry["steps"]
     all_keys = jax.jit(
-        lambda b: jax.vmap(
-            lambda t: jax.vmap(lambda kk: jax.random.split(jax.random.fold_in(kk, t), 3))(b)
-        )(jnp.arange(k_steps))
-    )(base)
+        lambda b: jax.vmap(lambda t: streams.step_keys(b, steps0 + t))(jnp.arange(k_steps))
+    )(train_keys)
     rng = np.random.default_rng(0)
     n_mask = max(1, int(round(trial_rate * batch)))
     mask_real = np.zeros(batch, bool)
@@ -117,7 +114,7 @@ def profile(
         return _per_step(ts, k_steps, batch)
 
     def full_step():
-        keys = chunk_keys(skeys, 2)
+        keys = train_keys
 
         def f():
             return prog.chunk(
@@ -139,7 +136,7 @@ def profile(
         return _per_step(ts, k_steps, batch)
 
     def keys_piece(c, t):  # as the chunk derives each iteration's keys (legacy uint32 keys)
-        k = jax.vmap(lambda kk: jax.random.split(jax.random.fold_in(kk, t), 3))(base)
+        k = streams.step_keys(train_keys, jnp.full((batch,), t, jnp.int32))
         return c + k[:, 0, 0]
 
     def step_core(c, k):

@@ -1,22 +1,22 @@
 """Throughput of the full training step of the avoidance experiment (controller + simulator +
 reinforcement + trial records), JAX against a plain NumPy loop for one seed. Prints JSON.
 
-    python -m experiments.bench_train                          # seeds 1 ... 4096
-    python -m experiments.bench_train --seeds 1,16 --steps 200 # a quick run
-    python -m experiments.bench_train --end-to-end             # + a whole training run
-    python -m experiments.bench_train --profile                # + where a step's time goes
-    python -m experiments.bench_train --seeds 1024 --lateral lists --max-degree 16 --ab
+    python -m experiments.bench.train                          # seeds 1 ... 4096
+    python -m experiments.bench.train --seeds 1,16 --steps 200 # a quick run
+    python -m experiments.bench.train --end-to-end             # + a whole training run
+    python -m experiments.bench.train --profile                # + where a step's time goes
+    python -m experiments.bench.train --seeds 1024 --lateral lists --max-degree 16 --ab
                                       # dense against neighbour lists, alternating chunks
-    python -m experiments.bench_train --seeds 1024 --steps 500 --repeats 6 --cull-slots 17 --ab
+    python -m experiments.bench.train --seeds 1024 --steps 500 --repeats 6 --cull-slots 17 --ab
                                       # the full wall cast against per-robot culling
-    python -m experiments.bench_train --seeds 96 --grid sonar=realistic,ideal --ab
+    python -m experiments.bench.train --seeds 96 --grid sonar=realistic,ideal --ab
                                       # a sweep's step: per-run parameters against shared ones
-    python -m experiments.bench_train --seeds 1024 --steps 1000 --repeats 6 --n-max 25,50,100,200
+    python -m experiments.bench.train --seeds 1024 --steps 1000 --repeats 6 --n-max 25,50,100,200
                                       # the step's cost against the network capacity
 
-What is timed, and what each number of the JSON means: :mod:`experiments.avoidance.bench` (the
+What is timed, and what each number of the JSON means: :mod:`experiments.bench.measure` (the
 training step at each seed count, compilations, state size, the NumPy comparison, end to end)
-and :mod:`experiments.avoidance.step_profile` (``--profile``: where a step's time goes).
+and :mod:`experiments.bench.profile` (``--profile``: where a step's time goes).
 
 Timings depend on what else runs on the machine: the JSON records the load average.
 """
@@ -28,7 +28,7 @@ import json
 import sys
 from pathlib import Path
 
-from experiments.avoidance.bench import (
+from experiments.bench.measure import (
     bench_ab,
     bench_capacity,
     bench_jax,
@@ -41,12 +41,12 @@ from experiments.avoidance.bench import (
     make_config,
     peak_rss_bytes,
 )
-from experiments.avoidance.step_profile import profile
+from experiments.bench.profile import profile
 
-# the names tests and callers use from here (the measuring code lives in the library)
+# the names tests and callers use from here (the measuring code: experiments.bench.measure)
 __all__ = ["compile_logging", "default_steps", "main", "make_config", "parse_args"]
 
-PROG = "python -m experiments.bench_train"
+PROG = "python -m experiments.bench.train"
 DEFAULT_SEEDS = (1, 16, 64, 256, 1024, 4096)
 
 

@@ -1,10 +1,10 @@
 """The training-step benchmark's measurements (the command line:
-``python -m experiments.bench_train``; the per-piece profile of a step:
-:mod:`experiments.avoidance.step_profile`).
+``python -m experiments.bench.train``; the per-piece profile of a step:
+:mod:`experiments.bench.profile`).
 
 **What is timed.** For each seed count the avoidance program is built from the public pieces
-of :mod:`experiments.avoidance` (``resolve_config`` → ``static_of`` → ``get_program``,
-``build_params``, ``seed_keys``, ``Program.init``) and ``Program.chunk(carry, keys, params,
+of :mod:`experiments.avoidance` (``resolve_config`` → ``setup.resolve``: the program, the
+parameters and the runs' keys; ``Program.init``) and ``Program.chunk(carry, keys, params,
 "sim_train", n_steps=..., learn=True, record=True)`` is called exactly as ``train()`` calls
 it, each call continuing from the carry of the one before (the networks grow as in training).
 
@@ -25,7 +25,7 @@ it, each call continuing from the carry of the one before (the networks grow as 
   ``--trials`` small to keep it small), and the rest (``sim``, accumulators).
 * ``peak_rss_bytes``: ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` after the row: the peak
   of the *whole process* so far (monotone over the rows, and includes JAX itself).
-* NumPy: :func:`experiments.avoidance.reference.numpy_training_loop` — the same work per step
+* NumPy: :func:`experiments.bench.reference.numpy_training_loop` — the same work per step
   for one seed in plain NumPy/Python loops (float64) — in the same process, with the same
   parameters;
   ``ratio_to_numpy`` = JAX agent-steps/s ÷ NumPy steps/s.
@@ -50,7 +50,6 @@ Timings depend on what else runs on the machine: the JSON records the load avera
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
 import logging
 import os
@@ -69,10 +68,9 @@ import numpy as np
 
 from experiments.avoidance.build import build_params
 from experiments.avoidance.config import resolve_config, static_of
-from experiments.avoidance.driver import chunk_keys, seed_keys
-from experiments.avoidance.program import get_program
-from experiments.avoidance.reference import numpy_training_loop
+from experiments.avoidance.setup import Setup, resolve
 from experiments.avoidance.summary import provenance
+from experiments.bench.reference import numpy_training_loop
 
 # [decision] default steps per timed chunk: 2000, but at most ~256k agent-steps per chunk
 # (at least 100 steps), so the default run of all seed counts finishes in a few minutes
@@ -208,15 +206,15 @@ def bench_jax(
     """Time ``Program.chunk`` for ``n_seeds`` seeds (see the module docstring), split over
     ``devices`` local devices as ``train()`` splits them (``jax.shard_map``)."""
     cfg = make_config(n_seeds, n_steps, trials, sets)
-    st = dataclasses.replace(static_of(cfg), n_devices=devices)
-    prog = get_program(st)
-    params = build_params(cfg)
-    skeys = seed_keys(cfg["run"]["root_seed"], st.n_seeds)
+    s = resolve(cfg, n_devices=devices)
+    st, prog, params, skeys = s.static, s.program, s.params, s.run_keys
+    train_keys = s.keys("train")
 
     def chunk(carry, i, p):
+        # the runs' train streams, as in training (each step folds in the run's step count)
         return prog.chunk(
             carry,
-            chunk_keys(skeys, i),
+            train_keys,
             p,
             "sim_train",
             n_steps=st.chunk_steps,
@@ -239,7 +237,7 @@ def bench_jax(
         # other hyper-parameter values, same static configuration: must not recompile
         sets2 = [*sets, f"beta_mu={2.0 * cfg['reinforce']['beta_mu']!r}"]
         cfg2 = make_config(n_seeds, n_steps, trials, sets2)
-        assert dataclasses.replace(static_of(cfg2), n_devices=devices) == st
+        assert resolve(cfg2, n_devices=devices).static == st
         params2 = build_params(cfg2)
         cache0 = chunk_cache_size(prog)
         m1 = clog.mark()
@@ -306,9 +304,7 @@ def bench_ab(
     each."""
     sides = {}
     for name, sets in (("a", sets_a), ("b", sets_b)):
-        cfg = make_config(n_seeds, n_steps, trials, sets)
-        st = static_of(cfg)
-        sides[name] = _side(st, build_params(cfg), seed_keys(cfg["run"]["root_seed"], st.n_seeds))
+        sides[name] = _side(resolve(make_config(n_seeds, n_steps, trials, sets), n_devices=1))
     row = {"seeds": n_seeds, "sets_a": list(sets_a), "sets_b": list(sets_b)}
     return _alternate(sides, row, n_steps, repeats, log)
 
@@ -319,7 +315,7 @@ def bench_sweep_ab(
     """A sweep's ``Program.chunk`` (the grid ``grid`` x ``n_seeds`` seeds per point, one
     batch on one device) with a per-run copy of every traced parameter (A, as sweeps ran
     before ``Static.shared_params``) against the leaves no grid point changes passed once (B,
-    :func:`experiments.avoidance.sweep.jobs`), in alternation as :func:`bench_ab`."""
+    :func:`experiments.avoidance.sweep.setups`), in alternation as :func:`bench_ab`."""
     from pathlib import Path
 
     from experiments.avoidance import sweep as SW
@@ -329,17 +325,16 @@ def bench_sweep_ab(
     )
     sides = {}
     for name, share in (("a", False), ("b", True)):
-        job = SW.jobs(plan, Path("unused"), share=share)[0]
-        sides[name] = _side(job.st, job.params, job.skeys)
+        sides[name] = _side(SW.setups(plan, Path("unused"), share=share)[0])
     row = {"seeds": plan.n_runs, "seeds_per_point": n_seeds, "grid": list(grid)}
     row["shared_leaves_b"] = len(sides["b"]["st"].shared_params)
     return _alternate(sides, row, n_steps, repeats, log)
 
 
-def _side(st, params, skeys) -> dict:
-    prog = get_program(st)
-    side = {"prog": prog, "params": params, "skeys": skeys, "st": st, "times": []}
-    side["carry"] = jax.block_until_ready(prog.init(skeys, params))
+def _side(s: Setup) -> dict:
+    side = {"prog": s.program, "params": s.params, "keys": s.keys("train"), "st": s.static}
+    side["times"] = []
+    side["carry"] = jax.block_until_ready(s.program.init(s.run_keys, s.params))
     return side
 
 
@@ -363,7 +358,7 @@ def _rounds(sides: dict, repeats: int) -> dict:
         side["carry"] = jax.block_until_ready(
             side["prog"].chunk(
                 side["carry"],
-                chunk_keys(side["skeys"], i),
+                side["keys"],
                 side["params"],
                 "sim_train",
                 n_steps=side["st"].chunk_steps,
@@ -444,8 +439,7 @@ def bench_capacity(
     sides = {}
     for n in n_max_list:
         cfg = make_config(n_seeds, n_steps, trials, [*sets, f"controller.n_max={n}"])
-        st = static_of(cfg)
-        sides[n] = _side(st, build_params(cfg), seed_keys(cfg["run"]["root_seed"], st.n_seeds))
+        sides[n] = _side(resolve(cfg, n_devices=1))
     first = _rounds(sides, repeats)
     rows = []
     for n, side in sides.items():

@@ -1,6 +1,6 @@
 """Throughput of the gymnax client (:mod:`sim.gymnax_env`) against the simulator's own step.
 
-    python -m experiments.bench_gymnax --envs 16,256,1024 --out runs/bench/gymnax.json
+    python -m experiments.bench.gymnax --envs 16,256,1024 --out runs/bench/gymnax.json
 
 For each env count: env-steps per second of ``jax.vmap(env.step)`` (gymnax's one-env-at-a-time
 step, its auto-reset under ``vmap`` running both branches) and of ``env.batch_step`` (the
@@ -72,7 +72,7 @@ def measure(n_envs: int, n_steps: int, repeats: int) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m experiments.bench_gymnax", description=__doc__)
+    ap = argparse.ArgumentParser(prog="python -m experiments.bench.gymnax", description=__doc__)
     ap.add_argument("--envs", default="16,256,1024", help="comma-separated env counts")
     ap.add_argument("--steps", type=int, default=100, help="steps per timed scan")
     ap.add_argument("--repeats", type=int, default=3)
@@ -96,7 +96,7 @@ def main(argv=None) -> int:
             "jax": jax.__version__,
             "devices": [str(d) for d in jax.devices()],
         },
-        "command": " ".join(["python -m experiments.bench_gymnax", *(argv or sys.argv[1:])]),
+        "command": " ".join(["python -m experiments.bench.gymnax", *(argv or sys.argv[1:])]),
     }
     text = json.dumps(out, indent=1)
     print(text)

@@ -1,0 +1,105 @@
+"""Every random stream of the experiment, from one table.
+
+A run's key is ``fold_in(PRNGKey(run.root_seed), seed)`` (:func:`run_keys`): adding seeds
+leaves the other runs unchanged and one run can be re-run alone (docs/design.md §2, "Keys").
+Each use of randomness draws from its own **stream** of the run's key, ``fold_in(run_key,
+RUN_STREAMS[name])``, and never from another stream's key:
+
+======================  =====  ==========================================================
+stream                  index  what draws from it
+======================  =====  ==========================================================
+``train``               0      training step ``s`` of the run: ``split(fold_in(train, s), 3)``
+                               (the agent's action, the sonar noise, the orientation turn)
+``init``                1      the robot's reset in the training world at the run's start
+``eval``                2      the per-chunk evaluation after chunk ``c``: episode ``c``
+``check``               3      periodic check ``i``, episode ``e``: episode ``(i, e)``
+``final``               4      final-evaluation condition ``j``, episode ``e``: episode
+                               ``(j, e)``
+``trajectory``          5      the trajectories of the run's plots: episode ``(0, 0)`` for
+                               the start of training, ``(1, 0)`` after it
+``reeval``              6      fresh evaluations of trained controllers: ``evaluate()``
+                               episode ``(0, 0)``; the study of evaluation noise
+                               (``experiments.bench.eval_variance``) episodes ``(1, e)``
+======================  =====  ==========================================================
+
+An **episode** key (:func:`episode_keys`) splits once more: its reset draws from
+``fold_in(ep, 0)`` and its step ``t`` from ``fold_in(fold_in(ep, 1), t)``
+(:func:`reset_key`, :func:`step_base`), so no reset shares a key with a step.
+
+Experiment-wide streams, the same for every run (integer seeds of NumPy or of one JAX key):
+
+* ``evaluation.pose_seed`` (a configuration key, default 0): the final evaluation's and the
+  checks' start poses (:func:`sim.free_poses`, the training world at ``pose_seed``, the test
+  world at ``pose_seed + 1``);
+* :data:`SEEDS` ``["pretrain"]``: the supervised pre-training's demonstrations (their poses,
+  the sonar noise, the shuffling), so every run of every grid point starts from the same
+  pre-trained network;
+* :data:`SEEDS` ``["bootstrap"]``: the resamplings of every bootstrap interval the experiment
+  reports.
+
+[decision] Before this table, streams were salts folded into the run's key directly (7, 11,
+13, 3, 977 + i, 1999), the same keys as training steps 7, 11, …: the first three episodes of
+each final-evaluation condition drew from the keys of training step 977 + i. The test
+``tests/test_streams.py`` checks that no stream's key equals a training step's key.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+RUN_STREAMS = {
+    "train": 0,
+    "init": 1,
+    "eval": 2,
+    "check": 3,
+    "final": 4,
+    "trajectory": 5,
+    "reeval": 6,
+}
+SEEDS = {
+    "pretrain": 0,
+    "bootstrap": 20261215,
+}
+
+
+def run_keys(root_seed: int, n: int):
+    """Per-run keys ``fold_in(PRNGKey(root_seed), seed)`` for seeds ``0 … n − 1`` (``[n, 2]``)."""
+    root = jax.random.PRNGKey(root_seed)
+    return jax.vmap(lambda i: jax.random.fold_in(root, i))(np.arange(n))
+
+
+def stream(keys, name: str):
+    """The stream ``name`` of every run key in ``keys`` (``[..., 2]``)."""
+    salt = RUN_STREAMS[name]
+    flat = jnp.reshape(keys, (-1, 2))
+    out = jax.vmap(lambda k: jax.random.fold_in(k, salt))(flat)
+    return jnp.reshape(out, jnp.shape(keys))
+
+
+def step_keys(base, steps):
+    """Training-step keys: ``split(fold_in(base, s), 3)`` per run (``base[R, 2]``, ``steps[R]``),
+    ``[R, 3, 2]``: the agent's, the simulator's and the orientation behaviour's."""
+    return jax.vmap(lambda k, s: jax.random.split(jax.random.fold_in(k, s), 3))(base, steps)
+
+
+def episode_keys(stream_keys, index, n_episodes: int):
+    """Episode keys ``fold_in(fold_in(stream, index), e)`` for ``e < n_episodes``, per run:
+    ``[R, n_episodes, 2]`` (``index``: the chunk, the check, the condition, …)."""
+
+    def one(k):
+        ki = jax.random.fold_in(k, index)
+        return jax.vmap(lambda e: jax.random.fold_in(ki, e))(jnp.arange(n_episodes))
+
+    return jax.vmap(one)(stream_keys)
+
+
+def reset_key(episode_key):
+    """The key of an episode's reset (the start heading's jitter, the first readings' noise)."""
+    return jax.random.fold_in(episode_key, 0)
+
+
+def step_base(episode_key):
+    """The base of an episode's step keys: step ``t`` draws from ``fold_in(base, t)``."""
+    return jax.random.fold_in(episode_key, 1)
