@@ -1,0 +1,99 @@
+"""The documentation stays inside the repository and stays the front door: the README is short,
+no file cites a path outside the clone, and every relative link of the README and of docs/
+points at a file (and a heading) that exists."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README_MAX_LINES = 250
+
+
+def tracked_text_files() -> list[Path]:
+    out = subprocess.run(
+        ["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=False
+    ).stdout.split()
+    if not out:  # not a git checkout (an sdist): every text file under the root
+        out = [str(p.relative_to(ROOT)) for p in ROOT.rglob("*") if p.is_file()]
+    exts = {".py", ".md", ".toml", ".txt", ".ipynb", ".json", ".yaml", ".yml", ".cfg"}
+    return [
+        ROOT / p
+        for p in out
+        if (Path(p).suffix in exts or Path(p).name in {"Makefile", "run"})
+        and ".venv" not in p
+        and (ROOT / p).is_file()
+    ]
+
+
+def test_the_readme_is_a_front_door():
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= README_MAX_LINES, f"README.md has {len(lines)} lines"
+    text = "\n".join(lines)
+    for must in ("make demo", "make test", "import dcsjax", "python -m experiments.avoidance"):
+        assert must in text, must
+
+
+# a path outside the clone, or the design notes by their old name
+OUTSIDE = re.compile(r"\.\./shared|DESIGN §|DESIGN\.md")
+
+
+def test_nothing_cites_a_path_outside_the_repository():
+    hits = []
+    for path in tracked_text_files():
+        if path.name == "test_docs.py":
+            continue
+        for i, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+            if OUTSIDE.search(line):
+                hits.append(f"{path.relative_to(ROOT)}:{i}: {line.strip()[:80]}")
+    assert not hits, "\n".join(hits)
+
+
+def anchors(md: str) -> set[str]:
+    """GitHub's heading anchors of a Markdown text."""
+    out = set()
+    for line in md.splitlines():
+        m = re.match(r"^#{1,6}\s+(.*)", line)
+        if m:
+            h = m.group(1).strip().lower()
+            h = re.sub(r"[^\w\- ]", "", h)
+            out.add(h.replace(" ", "-"))
+    return out
+
+
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+LINK = re.compile(r"\]\(([^)\s]+)\)|^\[[^\]]+\]:\s*(\S+)", re.M)
+
+
+@pytest.mark.parametrize("page", PAGES, ids=[p.name for p in PAGES])
+def test_every_relative_link_resolves(page):
+    text = page.read_text()
+    bad = []
+    for m in LINK.finditer(text):
+        target = m.group(1) or m.group(2)
+        if re.match(r"[a-z]+:", target):  # http:, https:, mailto:
+            continue
+        path, _, frag = target.partition("#")
+        dest = (page.parent / path).resolve() if path else page
+        if not dest.exists():
+            bad.append(target)
+        elif frag and dest.suffix == ".md" and frag not in anchors(dest.read_text()):
+            bad.append(target)
+    assert not bad, f"{page.relative_to(ROOT)}: broken links {bad}"
+
+
+def test_the_design_document_keeps_its_numbered_sections():
+    """Code comments cite ``docs/design.md §N``: every cited section exists."""
+    heads = {
+        int(m.group(1))
+        for m in re.finditer(r"^## (\d+)\.", (ROOT / "docs/design.md").read_text(), re.M)
+    }
+    cited = set()
+    for path in tracked_text_files():
+        for m in re.finditer(r"design\.md §(\d+)", path.read_text(errors="replace")):
+            cited.add(int(m.group(1)))
+    assert cited and cited <= heads, f"cited {sorted(cited)}, sections {sorted(heads)}"
