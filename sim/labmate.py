@@ -459,6 +459,37 @@ class LabmateEnv:
     def orient(self, key, state: SimState, params: SimParams):
         return orient(key, state, params, self.config)
 
+    def advance(self, keys, orient_keys, states, actions, params, params_axis=None):
+        """One iteration of the experiment's loop over a batch: the one transition that
+        training and the evaluations share (:mod:`experiments.avoidance.program`).
+
+        A robot whose trial ended at the previous iteration (``states.pending`` 1 after a
+        collision, 2 after a time-out) runs the orientation behaviour now (with
+        ``orient_keys``; it does not drive); the others drive, sense and detect the trial end
+        (:meth:`step_core` with ``keys``). So the controller sees the terminal readings, with
+        the trial's last reinforcement, one iteration before the next trial starts: that is
+        when it learns from the collision (paper §3, eqs. 11-14). [decision] The iteration
+        that orients costs one control period of loop time and no driving time; the
+        evaluations count only driving iterations in their time.
+
+        Returns ``(states, info)``: the merged states, and :meth:`step_core`'s info for every
+        robot (meaningful where ``~pending``: the caller masks it) plus ``"pending"``, the
+        mask of the robots that oriented. Equals :meth:`batch_step` over two iterations when
+        ``orient_keys`` are the orientation keys :meth:`step_core` would split off (tested).
+        ``params_axis`` as in :meth:`batch_step`."""
+        pending = states.pending > 0
+        term, _, info, _ = jax.vmap(self.step_core, in_axes=(0, 0, 0, params_axis))(
+            keys, states, actions, params
+        )
+        oriented, _ = orient_where(orient_keys, states, pending, params, self.config, params_axis)
+        n = pending.shape[0]
+        new = jax.tree.map(
+            lambda a, b: jnp.where(pending.reshape((n,) + (1,) * (a.ndim - 1)), a, b),
+            oriented,
+            term,
+        )
+        return new, {**info, "pending": pending, "vel": term.vel}
+
     def batch_step(self, keys, states, actions, params, params_axis=None):
         """``vmap(step)`` over a batch, with the orientation behaviour in a separate pass.
 

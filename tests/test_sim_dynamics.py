@@ -242,3 +242,45 @@ def test_batch_step_equals_vmap_step_with_shared_params():
         np.testing.assert_array_equal(np.asarray(st_a.t), np.asarray(st_b.t))
         total += int(np.sum(np.asarray(da)))
     assert total >= n  # every robot timed out at least once (max_trial_steps = 8)
+
+
+def test_advance_is_batch_step_spread_over_two_iterations():
+    """The experiment's one transition (``LabmateEnv.advance``): a robot whose trial ended at
+    the previous iteration orients now, the others drive. Over the iteration that ends a
+    trial and the next, it reaches the state ``batch_step`` reaches in one call, when the
+    orientation uses the key ``step_core`` splits off; and a driving iteration is
+    ``step_core`` itself."""
+    env = sim.LabmateEnv(sim.SimConfig(max_trial_steps=6, orient_pass_size=2))
+    p = env.default_params()
+    n = 6
+    _, st = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(jax.random.key(3), n), p)
+    st_a = st_b = st
+    adv = jax.jit(env.advance)
+    bstep = jax.jit(env.batch_step)
+    core = jax.jit(jax.vmap(env.step_core, in_axes=(0, 0, 0, None)))
+    # fast forward and turning: collisions and time-outs both happen
+    acts = jnp.stack([jnp.full(n, 0.6), jnp.linspace(-0.8, 0.8, n)], axis=1)
+    ended = oriented = 0
+    for t in range(15):
+        ks = jax.random.split(jax.random.key(100 + t), n)
+        ob, st_b2, _, done, _ = bstep(ks, st_b, acts, p)
+        # advance, iteration 1: drive (nobody is pending at a trial's start)
+        assert not np.asarray(st_a.pending).any()
+        drove, info = adv(ks, ks, st_a, acts, p)
+        term = core(ks, st_a, acts, p)[0]
+        for a, b in zip(jax.tree.leaves(drove), jax.tree.leaves(term), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        assert not np.asarray(info["pending"]).any()
+        np.testing.assert_array_equal(np.asarray(info["done"]), np.asarray(done))
+        # iteration 2, for the robots whose trial ended: orient with step_core's own key
+        k_or = jax.vmap(lambda k: jax.random.split(k)[1])(ks)
+        nxt, info2 = adv(ks, k_or, drove, acts, p)
+        np.testing.assert_array_equal(np.asarray(info2["pending"]), np.asarray(done))
+        d = np.asarray(done)
+        for a, b in zip(jax.tree.leaves(nxt), jax.tree.leaves(st_b2), strict=True):
+            np.testing.assert_allclose(np.asarray(a)[d], np.asarray(b)[d], atol=1e-6)
+        ended += int(d.sum())
+        oriented += int(np.asarray(info2["pending"]).sum())
+        # carry on from batch_step's states in both (the robots that did not end drive on)
+        st_a = st_b = st_b2
+    assert ended >= n and oriented == ended

@@ -238,20 +238,12 @@ class Program:
                 }
             trial = c["trial"] + (done & active).astype(jnp.int32)
             acc = jax.tree.map(lambda a: jnp.where(done, 0.0, a), acc)
-            # 3. the simulator: drive (not done) or orientation behaviour (done). u is the
+            # 3. the simulator's one transition (sim.LabmateEnv.advance, shared with the
+            # evaluations): drive (not done) or orientation behaviour (done: the trial ended
+            # at the previous iteration; ``done`` equals ``c["sim"].pending > 0``). u is the
             # pre-clip sample (eq. 10): the simulator clips it to the actuator limits for
-            # execution only, and returns its reward (eqs. 17-18, r_final)
-            term, _, cinfo, _ = jax.vmap(env.step_core, in_axes=(0, 0, 0, s_ax))(
-                k_env, c["sim"], u, p_sim
-            )
-            oriented, _ = sim.orient_where(
-                k_or, c["sim"], done, p_sim, env.config, params_axis=s_ax
-            )
-            new_sim = jax.tree.map(
-                lambda a, b: jnp.where(done.reshape((n,) + (1,) * (a.ndim - 1)), a, b),
-                oriented,
-                term,
-            )
+            # execution only
+            new_sim, cinfo = env.advance(k_env, k_or, c["sim"], u, p_sim, params_axis=s_ax)
             # the environment's reward (sim.reward, eqs. 17-18 and r_final) from the carried
             # potential Ψ(s_{t-1}) and Ψ(s_t) of the new readings. [decision] Ψ is computed
             # once per step, here, on the merged readings and carried: recomputing Ψ(s_{t-1})
@@ -265,7 +257,7 @@ class Program:
             acc["steps"] = acc["steps"] + stepped
             acc["reinf"] = acc["reinf"] + r
             acc["dist"] = acc["dist"] + jnp.where(done, 0.0, cinfo["distance"])
-            acc["speed"] = acc["speed"] + stepped * term.vel[:, 0]
+            acc["speed"] = acc["speed"] + stepped * cinfo["vel"][:, 0]
             acc["sv"] = acc["sv"] + stepped * info.sigma[:, 0]
             acc["sw"] = acc["sw"] + stepped * info.sigma[:, 1]
             acc["coll"] = jnp.where(done, 0.0, collision.astype(jnp.float32))
@@ -348,14 +340,16 @@ class Program:
     ):
         """Frozen-policy episodes: for run ``r`` and start pose ``k``, ``n_steps`` controller
         steps from ``poses[k]`` in ``p_sim``'s world; a trial that ends (collision or time-out)
-        is followed by the orientation behaviour, as in training. ``which`` (traced, an index
+        is followed by the orientation behaviour at the next iteration, through the transition
+        training uses (:meth:`sim.LabmateEnv.advance`). ``which`` (traced, an index
         into :data:`POLICIES`): the controller's mean action u = μ, a sampled action
         u ~ N(μ, σ²) (eq. 10), or the simulator's hand-coded wanderer. ``agents`` and
         ``p_agent`` have a leading run axis; ``p_sim`` (``params[sim_key]``, or a world padded
         from it) has the run axes :meth:`axes` gives; ``keys[R, K, 2]`` episode keys
         (:func:`streams.episode_keys`: the reset draws from :func:`streams.reset_key`, step
-        ``t`` from ``fold_in(streams.step_base(key), t)``). Returns totals
-        ``{distance, collisions, steps}`` of shape ``[R, K]``. Unjitted; see
+        ``t`` from ``streams.step_keys(streams.step_base(key), t)``). Returns totals
+        ``{distance, collisions, steps}`` of shape ``[R, K]`` (``steps``: the driving
+        iterations, those that did not orient). Unjitted; see
         :meth:`run_episodes`."""
         from sim.render import wander_policy
 
@@ -384,15 +378,19 @@ class Program:
 
         def body(c, t):
             states, tot = c
-            kt = jax.vmap(lambda kk: jax.random.split(jax.random.fold_in(kk, t)))(base)
+            # the agent's, the simulator's and the orientation's keys, as in training
+            kt = streams.step_keys(base, jnp.full((b,), t, jnp.int32))
             obs = states.readings
             u = act(agents, p_agent, obs.reshape(r, k, -1), kt[:, 0].reshape(r, k, 2))
             u = jnp.where(which == 2, wander(obs, p_flat), u.reshape(b, -1))
-            _, states, _, _, info = env.batch_step(kt[:, 1], states, u, p_flat, params_axis=p_ax)
+            # the one transition of training (sim.LabmateEnv.advance): a trial that ended at
+            # the previous iteration is followed by the orientation behaviour now
+            states, info = env.advance(kt[:, 1], kt[:, 2], states, u, p_flat, params_axis=p_ax)
+            drove = ~info["pending"]  # only driving iterations count (distance, time)
             tot = {
-                "distance": tot["distance"] + info["distance"],
-                "collisions": tot["collisions"] + info["collision"].astype(jnp.float32),
-                "steps": tot["steps"] + 1.0,
+                "distance": tot["distance"] + jnp.where(drove, info["distance"], 0.0),
+                "collisions": tot["collisions"] + (info["collision"] & drove).astype(jnp.float32),
+                "steps": tot["steps"] + drove.astype(jnp.float32),
             }
             return (states, tot), None
 
