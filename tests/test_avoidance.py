@@ -241,9 +241,9 @@ def test_command_writes_a_loadable_dataset(tmp_path, capsys):
     assert "R0: IF s0≈" in text and "(σ=" in text
     capsys.readouterr()
     # The summary table reports what the dataset holds.
-    from experiments import summarize_runs
+    from experiments.report import compare
 
-    assert summarize_runs.main([str(out)]) == 0
+    assert compare.main([str(out)]) == 0
     rows = [ln for ln in capsys.readouterr().out.splitlines() if "| 2 × 6 |" in ln]
     assert len(rows) == 1 and f"| {100 * ds.learned.values.mean():.0f} % [" in rows[0]
     # A truncated results file is refused with a message.

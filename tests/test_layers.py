@@ -1,6 +1,7 @@
 """The layers run one way: ``dcsjax`` (the DCS library) ← ``sim`` (the environment) ← the
 experiment library ``experiments.avoidance`` ← the benchmarks and profiles ``experiments.bench``
-← the command-line programs in ``experiments/``.
+and, beside them, the reports ``experiments.report`` (neither uses the other) ← the
+command-line programs in ``experiments/``.
 
 Checked on the source (every import statement of every module, at any depth) and on a fresh
 interpreter; and the installed package works outside the checkout."""
@@ -21,13 +22,20 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("dcsjax", "sim", "experiments")
 
 
-BENCH = 3  # the benchmarks and profiles: they may use each other
+BENCH = 3  # the benchmarks and profiles, and beside them the reports
+# the packages of layer 3: each may use its own modules, not the other's
+BESIDE = ("experiments.bench", "experiments.report")
 PROGRAM = 4
 
 
+def _package(module: str) -> str | None:
+    """The layer-3 package ``module`` belongs to (None: not one)."""
+    return next((p for p in BESIDE if module == p or module.startswith(p + ".")), None)
+
+
 def layer(module: str) -> int:
-    """0: dcsjax, 1: sim, 2: the experiment library, 3: the benchmarks and profiles,
-    4: a command-line program."""
+    """0: dcsjax, 1: sim, 2: the experiment library, 3: the benchmarks and profiles and the
+    reports, 4: a command-line program."""
     top = module.split(".")[0]
     if top == "dcsjax":
         return 0
@@ -35,7 +43,7 @@ def layer(module: str) -> int:
         return 1
     if module == "experiments.avoidance" or module.startswith("experiments.avoidance."):
         return 2
-    if module == "experiments.bench" or module.startswith("experiments.bench."):
+    if _package(module) is not None:
         return BENCH
     return PROGRAM
 
@@ -45,6 +53,8 @@ def layer_allows(name: str, mod: str) -> bool:
     own, target = layer(name), layer(mod)
     if own == PROGRAM:  # a command-line program uses the libraries, not another program
         return target < PROGRAM or mod == "experiments"
+    if own == target == BENCH:  # the benchmarks and the reports side by side
+        return _package(name) == _package(mod)
     return target <= own
 
 
@@ -95,7 +105,20 @@ def test_the_checker_sees_every_layer():
     assert not layer_allows("experiments.avoidance", "experiments.bench")
     assert not layer_allows("experiments.bench.train", "experiments.sweep")
     assert layer_allows("experiments.sweep", "experiments.bench.measure")
-    assert not layer_allows("experiments.sweep", "experiments.report")
+    assert not layer_allows("experiments.sweep", "experiments.dcs_demo")
+    # the reports beside the benchmarks: they use the libraries and themselves, the experiment
+    # library not them, a program may
+    assert layer("experiments.report") == BENCH and layer("experiments.report.compare") == BENCH
+    assert layer("experiments.reports") == PROGRAM
+    assert layer_allows("experiments.report.tables", "experiments.avoidance.results")
+    assert layer_allows("experiments.report.markdown", "experiments.report.tables")
+    assert layer_allows("experiments.report.tables", "dcsjax.stats")
+    assert not layer_allows("experiments.avoidance.sweep", "experiments.report.tables")
+    assert not layer_allows("experiments.avoidance", "experiments.report")
+    assert not layer_allows("experiments.report.compare", "experiments.bench.measure")
+    assert not layer_allows("experiments.bench.train", "experiments.report")
+    assert not layer_allows("experiments.report", "experiments.sweep")
+    assert layer_allows("experiments.sweep", "experiments.report")
 
 
 @pytest.mark.parametrize("name, path", ALL, ids=[n for n, _ in ALL])

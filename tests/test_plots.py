@@ -3,9 +3,11 @@ segments, image arrays, ECDF ends) equal independently computed statistics."""
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 import warnings
+from pathlib import Path
 
 import matplotlib
 
@@ -20,6 +22,10 @@ from dcsjax import plots  # noqa: E402
 from dcsjax.plots.metrics import bootstrap_interval  # noqa: E402
 from dcsjax.stats import wilson_interval  # noqa: E402
 from dcsjax.validation import ConfigError  # noqa: E402
+
+# the experiment's time-to-event metric and its rate, as a caller builds them from the library
+TTC = functools.partial(plots.censored, var="trials_to_criterion")
+MET = functools.partial(plots.reached, var="trials_to_criterion")
 
 BETA_MU = np.logspace(-4, -1, 4)  # spans 3 decades -> log scale
 BETA_SIGMA = np.array([0.1, 0.2, 0.3])  # linear
@@ -103,12 +109,21 @@ def _ttc_inf(ds):
 
 
 def test_metric_over_seeds_dims_and_censoring(ds):
-    da = plots.metric_over_seeds(ds, "trials_to_criterion")
+    da = plots.metric_over_seeds(ds, TTC)
     assert da.dims == ("beta_mu", "beta_sigma", "seed")
     np.testing.assert_array_equal(da.values, _ttc_inf(ds))
-    assert da.attrs["budget"] == N_TRIAL
-    met = plots.metric_over_seeds(ds, "met_criterion")
+    assert da.attrs["censored_at"] == N_TRIAL
+    met = plots.metric_over_seeds(ds, MET)
     assert met.dtype == bool and met.values.sum() == (ds.trials_to_criterion.values >= 0).sum()
+    # censored_at=: values at or above it are not reached (a metric stored at its budget)
+    at_budget = ds.assign(steps=ds.trials_to_criterion.where(ds.trials_to_criterion >= 0, N_TRIAL))
+    da2 = plots.metric_over_seeds(at_budget, "steps", censored_at=N_TRIAL)
+    np.testing.assert_array_equal(da2.values, _ttc_inf(ds))
+    assert da2.attrs["censored_at"] == N_TRIAL
+    with pytest.raises(ConfigError, match="is a rate"):
+        plots.metric_over_seeds(ds, "learned", censored_at=1)
+    with pytest.raises(ConfigError, match="unknown metric 'met_criterion'"):
+        plots.metric_over_seeds(ds, "met_criterion")  # the library knows no experiment metric
     ev = plots.metric_over_seeds(ds, "eval_speed")  # final evaluation
     np.testing.assert_array_equal(ev.values, ds.eval_speed.values[..., -1])
     # a callable may drop grid axes; the result keeps grid order then seed
@@ -160,6 +175,7 @@ def test_sensitivity_rate_by_axis_points_and_wilson_bars(ds):
 
 def test_sensitivity_pools_other_axes_and_linear_scale(ds):
     ax = plots.sensitivity(ds, "beta_sigma", "learned")
+    assert ax.get_ylabel().startswith("fraction learned")
     assert ax.get_xscale() == "linear"
     (line,) = _series(ax)
     k = ds.learned.values.sum(axis=(0, 2))  # pooled over beta_mu and seeds
@@ -168,11 +184,11 @@ def test_sensitivity_pools_other_axes_and_linear_scale(ds):
     # where= fixes an axis instead (float values matched to 1e-6)
     ax = plots.sensitivity(ds, "beta_sigma", "learned", where={"beta_mu": 1e-3 * (1 + 1e-9)})
     np.testing.assert_allclose(_series(ax)[0].get_ydata(), ds.learned.values[1].mean(-1))
-    assert plots.sensitivity(ds, "beta_mu", log=False).get_xscale() == "linear"
+    assert plots.sensitivity(ds, "beta_mu", "learned", log=False).get_xscale() == "linear"
 
 
 def test_sensitivity_censored_median_and_budget_marker(ds):
-    ax = plots.sensitivity(ds, "beta_mu", "trials_to_criterion")
+    ax = plots.sensitivity(ds, "beta_mu", TTC, censored_label="budget", reached="met")
     (line,) = _series(ax)
     want = np.median(_ttc_inf(ds).reshape(BETA_MU.size, -1), axis=1)
     assert np.isinf(want[-1]) and np.all(np.isfinite(want[:-1]))  # 80 % never met at the last
@@ -184,26 +200,46 @@ def test_sensitivity_censored_median_and_budget_marker(ds):
     texts = [t.get_text() for t in ax.texts]
     met = int((ds.trials_to_criterion.values[-1] >= 0).sum())
     assert f"{met}/{BETA_SIGMA.size * N_SEED} met" in texts
+    (cap,) = [ln for ln in ax.lines if ln.get_label() == "budget"]  # the dashed line
+    np.testing.assert_allclose(cap.get_ydata(), [N_TRIAL, N_TRIAL])
+    assert ax.get_ylim()[1] == pytest.approx(1.1 * N_TRIAL)
     (seg,) = _ci_segments(ax)
     for s, m in zip(seg[:-1], want[:-1]):
         assert s[0][1] <= m <= s[1][1]
     assert seg[-1][0][1] == seg[-1][1][1] == N_TRIAL  # an all-censored interval sits at the top
     # reproducible with the same seed
-    again = _ci_segments(plots.sensitivity(ds, "beta_mu", "trials_to_criterion"))
-    np.testing.assert_array_equal(np.asarray(seg), np.asarray(again[0]))
+    again = plots.sensitivity(ds, "beta_mu", TTC)
+    np.testing.assert_array_equal(np.asarray(seg), np.asarray(_ci_segments(again)[0]))
+    # generic defaults: "k/n reached", a line "censored at <value>"
+    assert f"{met}/{BETA_SIGMA.size * N_SEED} reached" in [t.get_text() for t in again.texts]
+    assert f"censored at {N_TRIAL}" in [ln.get_label() for ln in again.lines]
+    # the same from a metric stored at its budget, with censored_at= on the plot
+    at_budget = ds.assign(steps=ds.trials_to_criterion.where(ds.trials_to_criterion >= 0, N_TRIAL))
+    third = plots.sensitivity(at_budget, "beta_mu", "steps", censored_at=N_TRIAL)
+    np.testing.assert_array_equal(np.asarray(seg), np.asarray(_ci_segments(third)[0]))
+    np.testing.assert_allclose(_series(third)[0].get_ydata(), y)
 
 
-def test_sensitivity_fraction_diverged_on_twin_axis(ds):
-    ax = plots.sensitivity(ds, "beta_mu", "learned", by="beta_sigma")
+def test_sensitivity_fraction_failed_on_twin_axis(ds):
+    ax = plots.sensitivity(ds, "beta_mu", "learned", by="beta_sigma", failure="diverged")
     twins = [a for a in ax.figure.axes if a is not ax]
     assert len(twins) == 1
-    div = _series(twins[0], "diverged")
+    div = _series(twins[0], "failure")
+    assert len(div) == BETA_SIGMA.size
     want = ds.diverged.values.mean(-1)  # (mu, sigma)
     for j, line in enumerate(div):
         np.testing.assert_allclose(line.get_ydata(), want[:, j])
-    quiet = plots.sensitivity(make_sweep(diverged=False), "beta_mu")
+    assert twins[0].get_ylabel() == "fraction diverged (dotted, ×)"
+    ax = plots.sensitivity(ds, "beta_mu", "learned", failure="diverged", failure_label="crashed")
+    assert ax.figure.axes[-1].get_ylabel() == "crashed (dotted, ×)"
+    quiet = plots.sensitivity(make_sweep(diverged=False), "beta_mu", "learned", failure="diverged")
     assert len(quiet.figure.axes) == 1
     assert "no seed diverged" in [t.get_text() for t in quiet.texts]
+    # no failure variable named: no twin axis, no text
+    plain = plots.sensitivity(ds, "beta_mu", "learned")
+    assert len(plain.figure.axes) == 1 and not plain.texts
+    with pytest.raises(ConfigError, match="unknown failure variable 'divergd'.*'diverged'"):
+        plots.sensitivity(ds, "beta_mu", "learned", failure="divergd")
 
 
 def test_sensitivity_categorical_axis():
@@ -217,15 +253,15 @@ def test_sensitivity_categorical_axis():
         coords={"sonar": ["realistic", "ideal"], "beta": [0.5, 1.0, 1.5]},
         attrs={"grid_axes": json.dumps(["sonar", "beta"])},
     )
-    ax = plots.sensitivity(ds, "sonar", by="beta")
+    ax = plots.sensitivity(ds, "sonar", "learned", by="beta")
     assert ax.get_xscale() == "linear"
     assert [t.get_text() for t in ax.get_xticklabels()] == ["realistic", "ideal"]
     for j, line in enumerate(_series(ax)):
         np.testing.assert_allclose(line.get_xdata(), [0, 1])
         np.testing.assert_allclose(line.get_ydata(), learned[:, j].mean(-1))
     with pytest.raises(ConfigError, match="categorical"):
-        plots.sensitivity(ds, "sonar", log=True)
-    ax = plots.heatmap(ds, "sonar", "beta", where={"sonar": ["ideal", "realistic"]})
+        plots.sensitivity(ds, "sonar", "learned", log=True)
+    ax = plots.heatmap(ds, "sonar", "beta", "learned", where={"sonar": ["ideal", "realistic"]})
     np.testing.assert_allclose(ax.images[0].get_array(), learned[::-1].mean(-1).T)
 
 
@@ -234,7 +270,7 @@ def test_sensitivity_categorical_axis():
 
 def test_heatmap_cells_orientation_and_ticks():
     ds = make_sweep(reverse_mu=True)  # stored descending: the plot must still sort ascending
-    ax = plots.heatmap(ds, "beta_mu", "beta_sigma", "learned")
+    ax = plots.heatmap(ds, "beta_mu", "beta_sigma", "learned", failure="diverged")
     img = np.ma.filled(ax.images[0].get_array(), np.nan)
     want = ds.sortby("beta_mu").learned.values.mean(-1).T  # rows = beta_sigma, cols = beta_mu
     assert img.shape == (BETA_SIGMA.size, BETA_MU.size)
@@ -244,19 +280,30 @@ def test_heatmap_cells_orientation_and_ticks():
     texts = [t.get_text() for t in ax.texts]
     assert len(texts) == img.size and all(f"n={N_SEED}" in t for t in texts)
     assert f"{want[0, 0]:.2f}\nn={N_SEED}" == ax.texts[0].get_text()  # cell (y0, x0)
-    assert sum("5 div." in t for t in texts) == 1
+    assert sum("5 diverged" in t for t in texts) == 1
     assert len(ax.figure.axes) == 2  # the colorbar
+    short = plots.heatmap(
+        ds, "beta_mu", "beta_sigma", "learned", failure="diverged", failure_label="div."
+    )
+    assert sum("5 div." in t.get_text() for t in short.texts) == 1
+    plain = plots.heatmap(ds, "beta_mu", "beta_sigma", "learned")  # no failure named
+    assert all(t.get_text().count("\n") == 1 for t in plain.texts)
 
 
 def test_heatmap_censored_cells():
     ds = make_sweep()
-    ax = plots.heatmap(ds, "beta_sigma", "beta_mu", "trials_to_criterion", annotate=True)
+    ax = plots.heatmap(ds, "beta_sigma", "beta_mu", TTC, annotate=True, reached="met")
     img = ax.images[0].get_array()
     want = np.median(_ttc_inf(ds), axis=-1)  # rows = beta_mu, cols = beta_sigma
     fin = np.isfinite(want)
     np.testing.assert_allclose(np.ma.filled(img, np.nan)[fin], want[fin])
     assert np.all(np.ma.getmaskarray(img)[~fin]) and (~fin).any()
-    assert sum(t.get_text().startswith("not reached") for t in ax.texts) == (~fin).sum()
+    cells = [t.get_text() for t in ax.texts if t.get_text().startswith("not reached")]
+    assert len(cells) == (~fin).sum()
+    n = N_SEED  # runs per cell
+    for (i, j), c in zip(np.argwhere(~fin), cells):
+        met = int((ds.trials_to_criterion.values[i, j] >= 0).sum())
+        assert c == f"not reached\n{met}/{n} met"
 
 
 # ---- learning curves -------------------------------------------------------------------------
@@ -306,7 +353,7 @@ def test_learning_curves_pooling_and_limits(ds):
 
 
 def test_ecdf_stops_at_fraction_met(ds):
-    ax = plots.distribution(ds, "trials_to_criterion", by="beta_mu")
+    ax = plots.distribution(ds, TTC, by="beta_mu", reached="met")
     lines = _series(ax, "ecdf")
     ttc = ds.trials_to_criterion.values
     n = BETA_SIGMA.size * N_SEED
@@ -322,17 +369,20 @@ def test_ecdf_stops_at_fraction_met(ds):
         assert line.get_label().endswith(f"({never} of {n} never met)" if never else f"(n={n})")
     assert lines[-1].get_ydata()[-1] < 0.5
     assert ax.get_xscale() == "linear"  # 20..300 trials: under two decades
-    assert plots.distribution(ds, by="beta_mu", log=True).get_xscale() == "log"
+    assert ax.get_ylabel() == "fraction of runs ≤ x (met by x)"
+    assert plots.distribution(ds, TTC, by="beta_mu", log=True).get_xscale() == "log"
+    generic = _series(plots.distribution(ds, TTC, by="beta_mu"), "ecdf")
+    assert generic[-1].get_label().endswith("never reached)")
 
 
 def test_strip_and_violin_show_never_met():
     single = make_single()
     for kind in ("strip", "violin"):
-        ax = plots.distribution(single, "trials_to_criterion", kind=kind)
+        ax = plots.distribution(single, TTC, kind=kind)
         assert "3 of 20 never" in [t.get_text() for t in ax.texts]
         (never,) = [c for c in ax.collections if c.get_gid() == "never"]
         np.testing.assert_allclose(never.get_offsets(), [[0, 200]])
-    ax = plots.distribution(single, "trials_to_criterion", kind="strip")
+    ax = plots.distribution(single, TTC, kind="strip")
     (pts,) = [c for c in ax.collections if c.get_gid() == "runs"]
     v = single.trials_to_criterion.values
     np.testing.assert_allclose(np.sort(pts.get_offsets()[:, 1]), np.sort(v[v >= 0]))
@@ -342,7 +392,7 @@ def test_strip_and_violin_show_never_met():
     with pytest.raises(ConfigError, match="is a rate"):
         plots.distribution(single, "learned")
     with pytest.raises(ConfigError, match="did you mean 'ecdf'"):
-        plots.distribution(single, kind="ecfd")
+        plots.distribution(single, TTC, kind="ecfd")
 
 
 # ---- validation ------------------------------------------------------------------------------
@@ -351,23 +401,37 @@ def test_strip_and_violin_show_never_met():
 def test_unknown_names_say_did_you_mean(ds):
     msg = "unknown grid axis 'beta'; grid axes are beta_mu, beta_sigma (did you mean 'beta_mu'?)"
     with pytest.raises(ConfigError, match=re.escape(msg)):
-        plots.heatmap(ds, "beta_mu", "beta")
+        plots.heatmap(ds, "beta_mu", "beta", "learned")
     with pytest.raises(ConfigError, match="unknown variable 'colided'.*did you mean 'collided'"):
         plots.learning_curves(ds, "colided")
     with pytest.raises(ConfigError, match="unknown metric 'lerned'.*did you mean 'learned'"):
         plots.sensitivity(ds, "beta_mu", "lerned")
     with pytest.raises(ConfigError, match="unknown grid axis 'beta_sgima'.*'beta_sigma'"):
-        plots.sensitivity(ds, "beta_mu", where={"beta_sgima": 0.1})
+        plots.sensitivity(ds, "beta_mu", "learned", where={"beta_sgima": 0.1})
     with pytest.raises(ConfigError, match="no grid axes"):
-        plots.sensitivity(make_single(), "beta_mu")
+        plots.sensitivity(make_single(), "beta_mu", "learned")
     with pytest.raises(ConfigError, match="both 'beta_mu'"):
-        plots.heatmap(ds, "beta_mu", "beta_mu")
+        plots.heatmap(ds, "beta_mu", "beta_mu", "learned")
 
 
 def test_returns_given_axes_and_composes(ds):
     fig, axs = plt.subplots(2, 2)
-    assert plots.sensitivity(ds, "beta_mu", ax=axs[0, 0]) is axs[0, 0]
-    assert plots.heatmap(ds, "beta_mu", "beta_sigma", ax=axs[0, 1]) is axs[0, 1]
+    assert plots.sensitivity(ds, "beta_mu", "learned", ax=axs[0, 0]) is axs[0, 0]
+    assert plots.heatmap(ds, "beta_mu", "beta_sigma", MET, ax=axs[0, 1]) is axs[0, 1]
     assert plots.learning_curves(ds, "collided", by="beta_mu", ax=axs[1, 0]) is axs[1, 0]
-    assert plots.distribution(ds, by="beta_mu", ax=axs[1, 1]) is axs[1, 1]
+    assert plots.distribution(ds, TTC, by="beta_mu", ax=axs[1, 1]) is axs[1, 1]
     fig.canvas.draw()  # renders without error under Agg
+
+
+def test_the_library_knows_no_experiment_words():
+    """The avoidance experiment's names reach the plots only through their arguments."""
+    words = ("criterion", "diverged", "sonar", "collided", "beta_mu", "learned", "div.")
+    src = Path(plots.__file__).parent
+    found = [
+        f"{p.name}:{i}: {w}"
+        for p in sorted(src.glob("*.py"))
+        for i, line in enumerate(p.read_text().splitlines(), 1)
+        for w in words
+        if w in line
+    ]
+    assert not found, found

@@ -1,5 +1,5 @@
-"""The settling report (experiments.avoidance.report) against hand computations on small
-made-up datasets."""
+"""The settling report (experiments.report) against hand computations on small made-up
+datasets."""
 
 from pathlib import Path
 
@@ -8,8 +8,9 @@ import pytest
 import xarray as xr
 
 from dcsjax.stats import seeds_needed, wilson_interval
-from experiments.avoidance import report as RP
+from experiments import report as RP
 from experiments.avoidance.evaluation import CONDITIONS
+from experiments.report import tables
 
 
 def _dataset(learned, c100, trapped_run=(0, 0, 0, 0), trials=10):
@@ -86,7 +87,7 @@ def test_realistic_vs_ideal_effect_and_pairing():
 
 
 def test_the_command_line_refuses_what_is_not_a_results_directory(tmp_path, capsys):
-    from experiments.report import main
+    from experiments.report.__main__ import main
 
     assert main([str(tmp_path)]) == 2
     assert "holds no results" in capsys.readouterr().err
@@ -145,7 +146,7 @@ def test_the_report_compares_only_runs_of_the_references_size(tmp_path, monkeypa
         "longer": _dataset([1, 1, 1, 0], [1, 1, 1, 9], trials=20),  # other trials
     }
     monkeypatch.setattr(
-        RP, "conditions", lambda p: [({"run": Path(p).name, **label}, runs[Path(p).name])]
+        tables, "conditions", lambda p: [({"run": Path(p).name, **label}, runs[Path(p).name])]
     )
     _, record = RP.report(
         [tmp_path / "rules", tmp_path / "longer"], versus_path=tmp_path / "scratch"
@@ -189,7 +190,7 @@ def test_the_checks_printed_are_evenly_spaced_and_end_at_the_last():
 
 
 def test_the_command_line_refuses_a_negative_number_of_checks(tmp_path, capsys):
-    from experiments.report import main
+    from experiments.report.__main__ import main
 
     assert main([str(tmp_path), "--checks", "-1"]) == 2
     err = capsys.readouterr().err
@@ -258,7 +259,7 @@ def test_an_unfinished_sweep_is_reported_from_its_checkpoints(tmp_path, capsys):
     assert [c["useful"]["k"] for c in c1] == [1, 1]
     assert c1[0]["trials_median"] == 40.0 and c1[0]["speed"][1] == pytest.approx(0.375)
 
-    from experiments.report import main
+    from experiments.report.__main__ import main
 
     assert main([str(d), "--interim", "--checks", "2"]) == 0
     out = capsys.readouterr().out
@@ -297,3 +298,54 @@ def test_a_sweep_whose_second_program_has_not_started_reports_the_first(tmp_path
     d = _interim_dir(tmp_path, {"checkpoint-0": (1, [_ev([30, 40], [0.3, 0.3], [1.0, 1.0])])})
     (r,) = RP.interim(d)
     assert r["progress"] == 0.0 and r["checks"][0]["useful"]["k"] == 2
+
+
+def test_the_run_comparison_against_a_hand_computation(tmp_path, monkeypatch, capsys):
+    import json
+
+    from scipy import stats as st
+
+    from experiments.report import compare as C
+
+    def run(name, ttc, trapped, trials=20):
+        n = len(ttc)
+        d = tmp_path / name
+        d.mkdir()
+        (d / "summary.json").write_text(json.dumps({"wall_seconds": 120.0}))
+        ev = np.full((n, 3), 0.25)
+        ev[0, 2] = np.nan  # seed 0's evaluations ended a check early: its last is the second
+        ds = xr.Dataset(
+            {
+                "learned": (("seed",), np.asarray(ttc) >= 0),
+                "trials_to_criterion": (("seed",), np.asarray(ttc)),
+                "diverged": (("seed",), np.zeros(n, bool)),
+                "collided": (("seed", "trial"), np.zeros((n, trials), np.float32)),
+                "speed": (("seed", "trial"), np.full((n, trials), 0.1, np.float32)),
+                "final_units": (("seed",), np.arange(n) + 10),
+                "max_trapped_run": (("seed",), np.asarray(trapped)),
+                "eval_speed": (("seed", "eval"), ev),
+                "eval_collisions_per_100m": (("seed", "eval"), 4.0 * ev),
+            },
+            attrs={"config": json.dumps({"sim": {"sonar": name}}), "git_commit": "abc"},
+        )
+        return d, ds
+
+    (da, a), (db, b) = (
+        run("realistic", [3, 5, -1, 8], [0, 20, 19, 40]),
+        run("ideal", [9, -1, -1, 12], [0, 0, 0, 0]),
+    )
+    monkeypatch.setattr(C, "load", lambda p: {da: a, db: b}[p])
+    ra, rb = C.stats_of(da), C.stats_of(db)
+    assert ra["trapped"] == 2 and rb["trapped"] == 0  # runs of >= TRAPPED_RUN = 20 trials
+    assert ra["ttc_censored"].tolist() == [3, 5, 20, 8]  # never met: the trial budget
+    assert ra["ever"][1] == wilson_interval(3, 4) and ra["speed"] == 0.25
+    line = C.compare(ra, rb)
+    # dcsjax.stats's Mann-Whitney gives SciPy's U and p (ties: asymptotic, with the tie and
+    # continuity corrections)
+    u = st.mannwhitneyu(ra["ttc_censored"], rb["ttc_censored"], alternative="two-sided")
+    assert f"Mann-Whitney U = {u.statistic:.0f}, p = {u.pvalue:.3g}" in line
+    assert line.startswith("realistic vs ideal: ever-met fraction 75 % vs 50 %")
+    assert C.main([str(da), str(db)]) == 0
+    out = capsys.readouterr().out
+    assert "| realistic | realistic | 4 × 20 | 75 % [" in out and line in out
+    assert out.rstrip().endswith("commits: realistic abc, ideal abc")

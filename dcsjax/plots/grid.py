@@ -13,7 +13,7 @@ import xarray as xr
 
 from dcsjax.plots.common import auto_log, new_ax, pooled_note
 from dcsjax.plots.metrics import Metric, summarize
-from dcsjax.plots.selection import check_axis, check_ds, fmt, is_numeric, select
+from dcsjax.plots.selection import check_axis, check_ds, check_var, fmt, is_numeric, select
 from dcsjax.validation import ConfigError
 
 
@@ -23,9 +23,14 @@ def _positions(values: np.ndarray) -> tuple[np.ndarray, bool]:
     return np.arange(len(values), dtype=float), True
 
 
-def _diverged(ds: xr.Dataset) -> xr.DataArray:
-    """``diverged`` as a rate, whatever dtype it was stored with."""
-    return (ds["diverged"] != 0).rename("diverged")
+def _as_rate(name: str):
+    """The per-seed variable ``name`` as a rate (a callable metric), whatever dtype it was
+    stored with (nonzero = true)."""
+
+    def rate(ds: xr.Dataset) -> xr.DataArray:
+        return (check_var(ds, name, kind="failure variable") != 0).rename(name)
+
+    return rate
 
 
 # ---- 1. sensitivity --------------------------------------------------------------------------
@@ -34,7 +39,7 @@ def _diverged(ds: xr.Dataset) -> xr.DataArray:
 def sensitivity(
     ds: xr.Dataset,
     axis: str,
-    metric: Metric = "learned",
+    metric: Metric,
     *,
     by: str | None = None,
     where: Mapping[str, Any] | None = None,
@@ -43,24 +48,31 @@ def sensitivity(
     ci: float = 0.95,
     seed: int = 0,
     stat: str = "median",
-    diverged: bool = True,
+    censored_at: float | None = None,
+    censored_label: str | None = None,
+    reached: str = "reached",
+    failure: str | None = None,
+    failure_label: str | None = None,
     max_lines: int = 8,
 ):
     """The metric (with its interval) against one grid axis.
 
-    ``by=None`` pools the other grid axes; ``by="beta_sigma"`` draws one line per value of it
+    ``by=None`` pools the other grid axes; ``by="width"`` draws one line per value of it
     (legend), pooling the rest; ``where`` fixes axes first. ``ax.lines[i]`` (``gid="estimate"``)
     is the i-th line: ``k/n`` for rates, the median for continuous metrics; the intervals are
-    ``LineCollection``\\ s with ``gid="ci"``. Categorical axes (``sonar``) are evenly spaced with
-    their names as ticks; numeric axes use a log scale when they span more than a decade.
+    ``LineCollection``\\ s with ``gid="ci"``. Categorical axes (``variant``) are evenly spaced
+    with their names as ticks; numeric axes use a log scale when they span more than a decade.
 
-    The fraction diverged (when the dataset has ``diverged`` and ``diverged=True``) is drawn on a
-    twin y axis (dotted, ×; ``gid="diverged"``) — [decision] only when some seed diverged;
-    otherwise the panel says "no seed diverged". For ``trials_to_criterion`` a median that is not
-    reached (more than half never met) is a ▲ at the trial budget (dashed line), annotated with
-    the number that met it. Returns the main Axes. Example::
+    A censored metric (runs not reached are +inf: :func:`~dcsjax.plots.censored`, or
+    ``censored_at=``, values at or above which are not reached) draws a median that is not
+    reached (more than half not reached) as a ▲ at ``censored_at`` (a dashed line labelled
+    ``censored_label``, default "censored at …"), annotated "k/n reached" (``reached`` names
+    the word). ``failure`` names a boolean per-seed variable (e.g. runs that failed) whose
+    fraction is drawn on a twin y axis (dotted, ×; ``gid="failure"``, labelled
+    ``failure_label``, default "fraction <failure>") — [decision] only when some seed has it;
+    otherwise the panel says "no seed <failure>". Returns the main Axes. Example::
 
-        ax = sensitivity(ds, "beta_mu", "trials_to_criterion", by="sonar")
+        ax = sensitivity(ds, "lr", "final_loss", by="variant", failure="crashed")
     """
     check_ds(ds)
     ds = select(ds, where)
@@ -70,7 +82,7 @@ def sensitivity(
         if by == axis:
             raise ConfigError(f"by={by!r} is the plotted axis; choose another grid axis")
     dims = [axis] + ([by] if by else [])
-    s = summarize(ds, metric, dims, ci=ci, seed=seed, stat=stat)
+    s = summarize(ds, metric, dims, ci=ci, seed=seed, stat=stat, censored_at=censored_at)
     nby = s.sizes[by] if by else 1
     if nby > max_lines:
         raise ConfigError(f"sensitivity: {nby} values of {by!r} exceed max_lines={max_lines}")
@@ -79,9 +91,10 @@ def sensitivity(
     x, categorical = _positions(xv)
     use_log = auto_log(xv, log, f"grid axis {axis!r}")
     rate = bool(s.attrs["rate"])
-    budget = s.attrs["budget"]
+    cap = s.attrs["censored_at"]
+    capped = bool(np.isfinite(cap)) and not rate
     finite_hi = s.hi.values[np.isfinite(s.hi.values)]
-    top = budget if budget > 0 else (finite_hi.max() * 1.1 if finite_hi.size else 1.0)
+    top = cap if capped else (finite_hi.max() * 1.1 if finite_hi.size else 1.0)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     series = []
     for j in range(nby):
@@ -91,7 +104,7 @@ def sensitivity(
         fin = np.isfinite(y)
         label = f"{by}={fmt(s[by].values[j])}" if by else None
         ax.plot(x, np.where(fin, y, np.nan), "o-", color=c, label=label, gid="estimate")
-        ok = ~np.isnan(lo)  # open-ended (censored) bounds are drawn up to the budget
+        ok = ~np.isnan(lo)  # open-ended (censored) bounds are drawn up to `censored_at`
         lo_c, hi_c = np.minimum(lo[ok], top), np.minimum(hi[ok], top)
         ax.vlines(x[ok], lo_c, hi_c, color=c, lw=5, alpha=0.3, gid="ci")
         nr = np.isinf(y)
@@ -105,11 +118,11 @@ def sensitivity(
                 zorder=3,
                 gid="not_reached",
             )
-            if "n_never" in sub:
-                met = (sub.n - sub.n_never).values[nr]
-                for xi, kk, nn in zip(x[nr], met, sub.n.values[nr]):
+            if "n_censored" in sub:
+                got = (sub.n - sub.n_censored).values[nr]
+                for xi, kk, nn in zip(x[nr], got, sub.n.values[nr]):
                     ax.annotate(
-                        f"{kk}/{nn} met",
+                        f"{kk}/{nn} {reached}",
                         (xi, top),
                         xytext=(0, 6 + 9 * j),  # stacked per line
                         textcoords="offset points",
@@ -118,8 +131,9 @@ def sensitivity(
                         color=c,
                     )
         series.append((c, label))
-    if s.attrs["metric"] == "trials_to_criterion" and budget > 0:
-        ax.axhline(budget, color="0.5", ls="--", lw=1, label=f"budget ({budget} trials)")
+    if capped:
+        cap_label = censored_label or f"censored at {fmt(cap)}"
+        ax.axhline(cap, color="0.5", ls="--", lw=1, label=cap_label)
     if use_log:
         from matplotlib.ticker import NullFormatter
 
@@ -131,8 +145,8 @@ def sensitivity(
         ax.set_xlim(-0.5, len(x) - 0.5)
     if rate:
         ax.set_ylim(-0.03, 1.03)
-    elif s.attrs["metric"] == "trials_to_criterion" and budget > 0:
-        ax.set_ylim(top=budget * 1.1)  # room for the "not reached" markers
+    elif capped and cap > 0:
+        ax.set_ylim(top=cap * 1.1)  # room for the "not reached" markers
     ax.set_xlabel(axis)
     ax.set_ylabel(f"{s.attrs['label']}\n({s.attrs['stat']}, {s.attrs['interval']})")
     n = np.unique(s.n.values)
@@ -141,20 +155,20 @@ def sensitivity(
         f"{s.attrs['label']} vs {axis}{pooled_note(json.loads(s.attrs['pooled']))}\n{nnote}",
         fontsize=9,
     )
-    if diverged and "diverged" in ds.data_vars and s.attrs["metric"] != "diverged":
-        d = summarize(ds, _diverged, dims, ci=ci)
+    if failure is not None and s.attrs["metric"] != failure:
+        d = summarize(ds, _as_rate(failure), dims, ci=ci)
         if d.k.values.sum() > 0:
             tw = ax.twinx()
             for j, (c, _) in enumerate(series):
                 sub = d.isel({by: j}) if by else d
-                tw.plot(x, sub.estimate.values, ":x", color=c, gid="diverged")
+                tw.plot(x, sub.estimate.values, ":x", color=c, gid="failure")
             tw.set_ylim(0, max(0.1, 1.2 * float(np.nanmax(d.estimate.values))))
-            tw.set_ylabel("fraction diverged (dotted, ×)")
+            tw.set_ylabel(f"{failure_label or f'fraction {failure}'} (dotted, ×)")
         else:
             ax.text(
                 0.99,
                 0.01,
-                "no seed diverged",
+                f"no seed {failure}",
                 transform=ax.transAxes,
                 ha="right",
                 va="bottom",
@@ -173,7 +187,7 @@ def heatmap(
     ds: xr.Dataset,
     x: str,
     y: str,
-    metric: Metric = "learned",
+    metric: Metric,
     *,
     where: Mapping[str, Any] | None = None,
     ax=None,
@@ -181,18 +195,25 @@ def heatmap(
     ci: float = 0.95,
     seed: int = 0,
     stat: str = "median",
+    censored_at: float | None = None,
+    reached: str = "reached",
+    failure: str | None = None,
+    failure_label: str | None = None,
     cmap: str | None = None,
     fontsize: float = 7,
 ):
     """The metric over a 2-D grid: ``x`` along columns, ``y`` along rows (increasing upwards),
     one equally sized cell per grid point, ticks labeled with the actual values, a colorbar.
 
-    With ``annotate`` each cell shows its value, ``n`` (runs) and, if any, the number diverged;
-    other grid axes are pooled (or fixed with ``where``). A ``trials_to_criterion`` median that
-    is not reached is a grey cell reading "not reached" with the count that met it. The image
-    (``ax.images[0].get_array()``) is the estimate, shape ``(len(y), len(x))``. Example::
+    With ``annotate`` each cell shows its value, ``n`` (runs) and, with ``failure`` (a boolean
+    per-seed variable), the number of seeds that have it, if any: "k <failure_label>" (default
+    the variable's name); other grid axes are pooled (or fixed with ``where``). A median of a
+    censored metric (see :func:`sensitivity`; ``censored_at=``) that is not reached is a grey
+    cell reading "not reached" with the count that reached it ("k/n reached", ``reached``
+    names the word). The image (``ax.images[0].get_array()``) is the estimate, shape
+    ``(len(y), len(x))``. Example::
 
-        heatmap(ds, "beta_mu", "beta_sigma", "learned", where={"sonar": "realistic"})
+        heatmap(ds, "lr", "width", "solved", where={"variant": "b"}, failure="crashed")
     """
     check_ds(ds)
     ds = select(ds, where)
@@ -200,7 +221,7 @@ def heatmap(
     check_axis(ds, y)
     if x == y:
         raise ConfigError(f"heatmap: x and y are both {x!r}")
-    s = summarize(ds, metric, [y, x], ci=ci, seed=seed, stat=stat)
+    s = summarize(ds, metric, [y, x], ci=ci, seed=seed, stat=stat, censored_at=censored_at)
     z = s.estimate.values
     rate = bool(s.attrs["rate"])
     ax = new_ax(ax)
@@ -221,19 +242,19 @@ def heatmap(
     cb = ax.figure.colorbar(im, ax=ax)
     cb.set_label(s.attrs["label"] + ("" if rate else f" ({s.attrs['stat']})"))
     ndiv = None
-    if "diverged" in ds.data_vars and s.attrs["metric"] != "diverged":
-        ndiv = summarize(ds, _diverged, [y, x]).k.values
+    if failure is not None and s.attrs["metric"] != failure:
+        ndiv = summarize(ds, _as_rate(failure), [y, x]).k.values
     if annotate:
         for (i, j), v in np.ndenumerate(z):
             lines = []
-            if np.isinf(v) and "n_never" in s:
-                met = int(s.n.values[i, j] - s.n_never.values[i, j])
-                lines += ["not reached", f"{met}/{int(s.n.values[i, j])} met"]
+            if np.isinf(v) and "n_censored" in s:
+                got = int(s.n.values[i, j] - s.n_censored.values[i, j])
+                lines += ["not reached", f"{got}/{int(s.n.values[i, j])} {reached}"]
             else:
                 lines.append("-" if np.isnan(v) else (f"{v:.2f}" if rate else f"{v:.3g}"))
                 lines.append(f"n={int(s.n.values[i, j])}")
             if ndiv is not None and ndiv[i, j] > 0:
-                lines.append(f"{int(ndiv[i, j])} div.")
+                lines.append(f"{int(ndiv[i, j])} {failure_label or failure}")
             if np.isfinite(v):
                 r, g, b, _ = cm(im.norm(v))
                 color = "black" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "white"

@@ -72,10 +72,10 @@ def learning_curves(
     other axes pooled; legend labels give the values and ``n``. [decision] More groups than
     ``max_lines`` is an error (name some with ``where``), not a silent truncation. [decision] The
     moving average is NaN at trials a run did not reach, so each trial's quantiles are over the
-    runs that reached it. ``log=True`` puts the y axis on a log scale (e.g. ``td_error``).
+    runs that reached it. ``log=True`` puts the y axis on a log scale (e.g. a loss).
     Example::
 
-        learning_curves(ds, "collided", by="beta_mu", where={"sonar": "ideal"})
+        learning_curves(ds, "reward", by="lr", where={"variant": "a"})
     """
     check_ds(ds)
     window = check_int("learning_curves: window", window, lo=1)
@@ -118,7 +118,7 @@ def learning_curves(
 
 def distribution(
     ds: xr.Dataset,
-    metric: Metric = "trials_to_criterion",
+    metric: Metric,
     *,
     by: str | None = None,
     where: Mapping[str, Any] | None = None,
@@ -127,18 +127,22 @@ def distribution(
     log: bool | None = None,
     max_lines: int = 8,
     seed: int = 0,
+    censored_at: float | None = None,
+    reached: str = "reached",
 ):
     """The distribution of a continuous metric over runs, one per grid point (``by=None``) or per
     value of ``by`` (others pooled): ``kind="ecdf"`` (``ax.lines[i]``, a step line), ``"strip"``
     (jittered points, median ticks) or ``"violin"``.
 
-    Never-met seeds (``trials_to_criterion`` = +inf) are part of ``n``: the ECDF stops at
-    ``met/n`` below 1 and runs on to the trial budget, and the legend says "k of n never met";
-    strip and violin plots draw them as a ▲ at the budget line with their count, and a median
-    tick (over all runs, never-met ones included) only where the median is reached. Rates (boolean
-    metrics) have no distribution: use :func:`sensitivity`/:func:`heatmap`. Example::
+    Runs of a censored metric that were not reached (+inf: :func:`~dcsjax.plots.censored`, or
+    ``censored_at=``, values at or above which are not reached) are part of ``n``: the ECDF
+    stops at ``reached/n`` below 1 and runs on to ``censored_at`` (a dashed line), and the legend
+    says "k of n never reached" (``reached`` names the word); strip and violin plots draw them
+    as a ▲ at the ``censored_at`` line with their count, and a median tick (over all runs,
+    not-reached ones included) only where the median is reached. Rates (boolean metrics) have no
+    distribution: use :func:`sensitivity`/:func:`heatmap`. Example::
 
-        distribution(ds, "trials_to_criterion", by="beta_mu", kind="ecdf")
+        distribution(ds, functools.partial(censored, var="trials_to_goal"), by="lr")
     """
     check_ds(ds)
     check_choice("kind", kind, ["ecdf", "strip", "violin"])
@@ -146,7 +150,7 @@ def distribution(
     ds = select(ds, where)
     if by is not None:
         check_axis(ds, by)
-    da = metric_over_seeds(ds, metric)
+    da = metric_over_seeds(ds, metric, censored_at=censored_at)
     if da.dtype.kind == "b":
         raise ConfigError(
             f"distribution: metric {str(da.name)!r} is a rate (boolean per seed); "
@@ -154,7 +158,8 @@ def distribution(
         )
     da = sort_axes(da, grid_axes(ds))
     groups, pooled = _groups(da, by, max_lines, "distribution")
-    budget = int(da.attrs.get("budget", -1))
+    cap = float(da.attrs.get("censored_at", np.nan))
+    capped = bool(np.isfinite(cap))
     data = []
     for label, runs in groups:
         v = np.asarray(runs, np.float64).ravel()
@@ -162,7 +167,7 @@ def distribution(
         med = float(np.median(v)) if v.size else np.nan  # +inf: median not reached
         data.append((label, np.sort(v[np.isfinite(v)]), v.size, med))
     allfin = np.concatenate([d[1] for d in data]) if data else np.array([])
-    right = budget if budget > 0 else (allfin.max() if allfin.size else 1.0)
+    right = cap if capped else (allfin.max() if allfin.size else 1.0)
     # [decision] metric values go on a log scale by themselves only beyond two decades
     vals = allfin if allfin.size else np.array([1.0])
     use_log = auto_log(vals, log, f"metric {da.name!r}", decades=2.0)
@@ -171,7 +176,7 @@ def distribution(
     if kind == "ecdf":
         for label, fin, n, _ in data:
             k = fin.size
-            never = f"{n - k} of {n} never met" if n > k else f"n={n}"
+            never = f"{n - k} of {n} never {reached}" if n > k else f"n={n}"
             if k:
                 xs = np.r_[fin[0], fin, max(right, fin[-1])]
                 ys = np.r_[0.0, np.arange(1, k + 1) / n, k / n]
@@ -180,11 +185,11 @@ def distribution(
             ax.step(xs, ys, where="post", label=f"{label} ({never})", gid="ecdf")
         ax.set_ylim(0, 1.02)
         ax.set_xlabel(name)
-        ax.set_ylabel("fraction of runs ≤ x" + (" (met the criterion by x)" if budget > 0 else ""))
+        ax.set_ylabel("fraction of runs ≤ x" + (f" ({reached} by x)" if capped else ""))
         if use_log:
             ax.set_xscale("log")
-        if budget > 0:
-            ax.axvline(budget, color="0.5", ls="--", lw=1)
+        if capped:
+            ax.axvline(cap, color="0.5", ls="--", lw=1)
         ax.legend(fontsize=7)
     else:
         rng = np.random.default_rng(seed)
@@ -199,7 +204,7 @@ def distribution(
             else:
                 jit = rng.uniform(-0.18, 0.18, fin.size)
                 ax.scatter(i + jit, fin, s=10, color=c, alpha=0.7, gid="runs")
-            if np.isfinite(med):  # the median over all runs, never-met ones included
+            if np.isfinite(med):  # the median over all runs, not-reached ones included
                 ax.hlines(med, i - 0.3, i + 0.3, color="k", lw=2, gid="median")
             if n > fin.size:
                 top = right
@@ -223,7 +228,7 @@ def distribution(
         ax.set_ylabel(name)
         if use_log:
             ax.set_yscale("log")
-        if budget > 0:
-            ax.axhline(budget, color="0.5", ls="--", lw=1)
+        if capped:
+            ax.axhline(cap, color="0.5", ls="--", lw=1)
     ax.set_title(f"{name}: distribution over runs{pooled_note(pooled)}", fontsize=9)
     return ax

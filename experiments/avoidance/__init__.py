@@ -71,7 +71,12 @@ from experiments.avoidance.results import explain, load_agent, load_agents
 from experiments.avoidance.rules import load_rules, rules_path
 from experiments.avoidance.setup import Setup, resolve
 from experiments.avoidance.streams import run_keys
-from experiments.avoidance.summary import final_collision_rate, summarize
+from experiments.avoidance.summary import (
+    final_collision_rate,
+    met_criterion,
+    summarize,
+    trials_to_criterion,
+)
 from experiments.avoidance.sweep import sweep_or_load
 
 __all__ = [
@@ -97,6 +102,7 @@ __all__ = [
     "load_rules",
     "load_worlds",
     "make_config",
+    "met_criterion",
     "pretrained_network",
     "resolve",
     "resolve_config",
@@ -108,5 +114,6 @@ __all__ = [
     "sweep_or_load",
     "train",
     "train_or_load",
+    "trials_to_criterion",
     "validate_config",
 ]

@@ -51,6 +51,9 @@ VAR_ATTRS = {
     "stopped_early": {"description": "learning stopped at a check (criterion.early_stop)"},
 }
 FINAL_COORDS = ("condition", "episode", "bound")
+# a seed is trapped after a run of >= TRAPPED_RUN trials of <= 2 steps in a row (trapped_runs);
+# the summary, the report and the compare table count the same [decision]
+TRAPPED_RUN = 20
 
 
 def final_arrays(run: dict, cfg: dict, arrays: dict, dims: dict, summary: dict) -> None:
@@ -239,7 +242,7 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
         "fraction_diverged_wilson95": [dlo, dhi],
         "final_units_median": float(np.median(per_seed["final_units"])),
         "final_units_max": int(per_seed["final_units"].max()),
-        "seeds_with_trapped_run_ge_20": int((trapped >= 20).sum()),
+        f"seeds_with_trapped_run_ge_{TRAPPED_RUN}": int((trapped >= TRAPPED_RUN).sum()),
         "final_eval_speed_median": final("eval_speed"),
         "final_eval_collisions_per_100m_median": final("eval_collisions_per_100m"),
         "wall_seconds": run["wall_seconds"],
@@ -315,3 +318,20 @@ def final_collision_rate(ds, last: int = 500):
     out = final_mean(ds, "collided", last).rename("final_collision_rate")
     out.attrs = {"long_name": f"collision rate, last {last} trials"}
     return out
+
+
+def trials_to_criterion(ds):
+    """Per run, the trial at which it first met the learning criterion, right-censored at the
+    trial budget (+inf: never met; a metric for :mod:`dcsjax.plots`, e.g.
+    ``plots.distribution(ds, trials_to_criterion)``)."""
+    from dcsjax.plots import censored
+
+    return censored(ds, "trials_to_criterion", long_name="trials to criterion")
+
+
+def met_criterion(ds):
+    """Per run, whether it ever met the learning criterion (a rate for :mod:`dcsjax.plots`)."""
+    from dcsjax.plots import reached
+
+    out = reached(ds, "trials_to_criterion", long_name="fraction that ever met the criterion")
+    return out.rename("met_criterion")

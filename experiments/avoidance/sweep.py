@@ -50,7 +50,6 @@ import numpy as np
 
 from experiments.avoidance import driver, streams
 from experiments.avoidance.build import build_params, load_worlds
-from experiments.avoidance.compare import markdown_table
 from experiments.avoidance.config import (
     Static,
     static_of,
@@ -64,9 +63,15 @@ from experiments.avoidance.grid import (
     shared_leaves,
     stack_params,
 )
+from experiments.avoidance.markdown import markdown_table
 from experiments.avoidance.program import by_sharing, get_program
 from experiments.avoidance.setup import Setup, pad_runs
-from experiments.avoidance.summary import final_collision_rate, summarize
+from experiments.avoidance.summary import (
+    final_collision_rate,
+    met_criterion,
+    summarize,
+    trials_to_criterion,
+)
 
 # keys that change shapes or the compiled program (the schema's static keys) are not a grid
 # axis: run one sweep per value
@@ -340,14 +345,16 @@ def write_plots(out: Path, ds, axes: list[Axis], log=print) -> None:
             continue
         fig, axs = plt.subplots(1, 2, figsize=(11, 4), layout="constrained")
         by = next((b.name for b in axes if b is not a and len(b.values) <= 8), None)
-        plots.sensitivity(ds, a.name, "met_criterion", by=by, ax=axs[0])
-        plots.sensitivity(ds, a.name, final_collision_rate, by=by, ax=axs[1])
+        plots.sensitivity(ds, a.name, met_criterion, by=by, failure="diverged", ax=axs[0])
+        plots.sensitivity(
+            ds, a.name, final_collision_rate, by=by, failure="diverged", ax=axs[1]
+        )
         fig.savefig(pdir / f"sensitivity_{a.name}.png", dpi=110)
         plt.close(fig)
     big = [a for a in axes if len(a.values) >= 2]
     if len(big) >= 2:
         fig, ax = plt.subplots(figsize=(6, 5), layout="constrained")
-        plots.heatmap(ds, big[0].name, big[1].name, "met_criterion", ax=ax)
+        plots.heatmap(ds, big[0].name, big[1].name, met_criterion, failure="diverged", ax=ax)
         fig.savefig(pdir / f"heatmap_{big[0].name}_{big[1].name}.png", dpi=110)
         plt.close(fig)
     first = big[0] if big else axes[0]
@@ -358,7 +365,7 @@ def write_plots(out: Path, ds, axes: list[Axis], log=print) -> None:
         fig.savefig(pdir / f"learning_curves_{first.name}.png", dpi=110)
         plt.close(fig)
         fig, ax = plt.subplots(figsize=(7, 4), layout="constrained")
-        plots.distribution(ds, "trials_to_criterion", by=first.name, where=where or None, ax=ax)
+        plots.distribution(ds, trials_to_criterion, by=first.name, where=where or None, ax=ax)
         fig.savefig(pdir / f"trials_to_criterion_{first.name}.png", dpi=110)
         plt.close(fig)
     log(f"plots written to {pdir}/")

@@ -1,6 +1,6 @@
 """The settling report of finished runs and sweeps: one row per condition (a run, or each grid
 point of a sweep) from the final evaluation, and realistic vs idealized sonar as effect sizes
-(:mod:`experiments.avoidance.report`).
+(:mod:`experiments.report`).
 
     python -m experiments.report runs/p256r runs/p256i runs/sw96 --json runs/report.json
     python -m experiments.report runs/prior_rules runs/prior_pre --versus runs/best128r
@@ -17,7 +17,7 @@ from pathlib import Path
 
 from dcsjax.results import ResultsError
 from dcsjax.validation import ConfigError, check_int, check_real
-from experiments.avoidance.report import (
+from experiments.report import (
     GOAL_COLLISIONS,
     GOAL_SPEED,
     interim,

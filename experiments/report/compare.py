@@ -1,24 +1,33 @@
 """Comparing runs of the experiment: the seed statistics of each run as a Markdown table, and
-a two-run comparison (the library of ``python -m experiments.summarize_runs``).
+a two-run comparison when two runs are given (realistic vs idealized, say).
 
-Per run: seeds and trials, the fraction of seeds that learned (final evaluation) and that ever
-met the criterion, each with a 95 % Wilson interval, the quartiles of trials-to-criterion (over
-seeds that met it), the fraction diverged, units used, seeds trapped (a run of >= 20 one- or
-two-step trials), the final evaluation's median speed and collisions per 100 m, the collision
-rate over the last 10 % of trials, and the wall time. With two runs: the difference of the
-ever-met fractions and a Mann-Whitney U test on trials-to-criterion (seeds that never met it
-count as the run's trial budget, i.e. censored at the end).
+    python -m experiments.report.compare runs/r64_realistic runs/r64_ideal
+
+(also the console script ``dcsjax-summarize``). Per run: seeds and trials, the fraction of
+seeds that learned (final evaluation) and that ever met the criterion, each with a 95 % Wilson
+interval, the quartiles of trials-to-criterion (over seeds that met it), the fraction diverged,
+units used, seeds trapped (a run of >= 20 one- or two-step trials), the final evaluation's
+median speed and collisions per 100 m, the collision rate over the last 10 % of trials, and the
+wall time. With two runs: the difference of the ever-met fractions (with a normal-approximation
+95 % interval) and a Mann-Whitney U test (:func:`dcsjax.stats.mann_whitney`) on
+trials-to-criterion (seeds that never met it count as the run's trial budget, i.e. censored at
+the end).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from dcsjax.stats import wilson_interval
+from dcsjax.stats import mann_whitney, wilson_interval
+from dcsjax.validation import ConfigError
+from experiments.avoidance.markdown import markdown_table
 from experiments.avoidance.results import load
+from experiments.report.tables import TRAPPED_RUN
 
 
 def _final(x: np.ndarray) -> np.ndarray:
@@ -29,6 +38,7 @@ def _final(x: np.ndarray) -> np.ndarray:
 
 
 def stats_of(path: Path) -> dict:
+    """The seed statistics of the run in ``path`` (see the module docstring)."""
     path = Path(path)
     ds = load(path)
     cfg = json.loads(ds.attrs["config"])
@@ -52,7 +62,7 @@ def stats_of(path: Path) -> dict:
         "ttc_censored": np.where(ever, ttc, trials),
         "diverged": (div.mean(), wilson_interval(int(div.sum()), n)),
         "units": (float(np.median(ds.final_units.values)), int(ds.final_units.values.max())),
-        "trapped": int((ds.max_trapped_run.values >= 20).sum()),
+        "trapped": int((ds.max_trapped_run.values >= TRAPPED_RUN).sum()),
         "speed": float(np.median(_final(ds.eval_speed.values))),
         "coll100": float(np.median(_final(ds.eval_collisions_per_100m.values))),
         "coll_last": float(np.median(coll_last)),
@@ -65,18 +75,13 @@ def stats_of(path: Path) -> dict:
     }
 
 
-def markdown_table(head: list[str], rows: list[list[str]]) -> str:
-    """A Markdown table: a header row, the separator, one line per row of cells."""
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    return "\n".join(lines + ["| " + " | ".join(cells) + " |" for cells in rows])
-
-
 def _pct(v):
     p, (lo, hi) = v
     return f"{100 * p:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
 
 
 def table(rows: list[dict]) -> str:
+    """The Markdown table of :func:`stats_of`'s rows, one line per run."""
     head = [
         "run",
         "sonar",
@@ -118,9 +123,9 @@ def table(rows: list[dict]) -> str:
 
 
 def compare(a: dict, b: dict) -> str:
-    from scipy import stats
-
-    u = stats.mannwhitneyu(a["ttc_censored"], b["ttc_censored"], alternative="two-sided")
+    """Run ``a`` vs run ``b`` (rows of :func:`stats_of`) in one line (see the module
+    docstring)."""
+    u = mann_whitney(a["ttc_censored"], b["ttc_censored"])
     pa, pb = a["ever"][0], b["ever"][0]
     se = np.sqrt(pa * (1 - pa) / a["seeds"] + pb * (1 - pb) / b["seeds"])
     return (
@@ -130,3 +135,29 @@ def compare(a: dict, b: dict) -> str:
         f"{np.median(b['ttc_censored']):.0f}, Mann-Whitney U = {u.statistic:.0f}, "
         f"p = {u.pvalue:.3g}"
     )
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.report.compare",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument("runs", nargs="+", type=Path, help="results directories")
+    args = ap.parse_args(argv)
+    try:
+        rows = [stats_of(p) for p in args.runs]
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(table(rows))
+    if len(rows) == 2:
+        print()
+        print(compare(rows[0], rows[1]))
+    print()
+    print("commits: " + ", ".join(f"{r['name']} {r['commit']}" for r in rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,257 @@
+"""The settling report in Markdown: the conditions' table with the cost of learning, the
+periodic checks, the comparisons with a reference and realistic vs idealized sonar
+(:func:`markdown`, of :func:`experiments.report.tables.record`'s rows), and the interim
+report of runs that have not finished (:func:`interim_markdown`, of
+:func:`experiments.report.interim.interim`'s rows). The tables themselves:
+:func:`experiments.avoidance.markdown.markdown_table`."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from experiments.avoidance.markdown import markdown_table
+from experiments.report.tables import GOAL_COLLISIONS, GOAL_SPEED
+
+
+def pct(f: dict) -> str:
+    """``12 % [8, 17]``; one decimal below 10 % (1 of 256 seeds is 0.4 %, not 0 %)."""
+    lo, hi = f["wilson95"]
+    nd = 1 if 0 < f["fraction"] < 0.1 or 0 < hi < 0.1 else 0
+    return f"{100 * f['fraction']:.{nd}f} % [{100 * lo:.{nd}f}, {100 * hi:.{nd}f}]"
+
+
+def _points(d) -> str:
+    """A difference of fractions ``[value, low, high]`` in percentage points."""
+    return f"{100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}]"
+
+
+def _interval(e, fmt="{:.2f}") -> str:
+    """``value [low, high]`` of ``[value, low, high]``."""
+    return (fmt + " [" + fmt + ", " + fmt + "]").format(*e)
+
+
+def _med(q, fmt="{:.2f}") -> str:
+    return "—" if q is None else (fmt + " [" + fmt + ", " + fmt + "]").format(q[1], q[0], q[2])
+
+
+def name(label: dict) -> str:
+    """``run: sonar, progress p[, init][, other grid values]`` (``label``: a condition's label
+    or its row)."""
+    label = label.get("label", label)
+    out = f"{label['run']}: {label['sonar']}, progress {label['progress']:g}"
+    if label.get("init", "eq16") != "eq16":
+        out += f", {label['init']}"
+    rest = [
+        f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}"
+        for k, v in label.items()
+        if k not in ("run", "sonar", "progress", "init")
+    ]
+    return ", ".join([out, *rest])
+
+
+def pick_checks(n: int, at_most: int) -> list[int]:
+    """Up to ``at_most`` of ``n`` checks' indices, evenly spaced from the first to the last."""
+    if at_most <= 0 or n == 0:
+        return []
+    if at_most == 1:
+        return [n - 1]
+    return sorted({int(i) for i in np.round(np.linspace(0, n - 1, min(n, at_most)))})
+
+
+def checks_markdown(rows: list[dict], at_most: int = 10) -> str:
+    """The periodic checks of each condition that made them, up to ``at_most`` per condition
+    (:func:`pick_checks`); empty when none did."""
+    body = []
+    for r in rows:
+        cs = r.get("checks") or []
+        for i in pick_checks(len(cs), at_most):
+            c = cs[i]
+            body.append(
+                [
+                    name(r),
+                    f"{c['check']} ({c['trials_median']:,.0f})",
+                    f"{c['meets']['n']}",
+                    pct(c["meets"]),
+                    pct(c["useful"]),
+                    _med(c["speed"]),
+                    _med(c["collisions_per_100m"], "{:.1f}"),
+                ]
+            )
+    if not body:
+        return ""
+    head = [
+        "condition",
+        "check (median trial)",
+        "seeds",
+        "criterion met",
+        "useful",
+        "speed m/s, median [IQR]",
+        "collisions / 100 m, median [IQR]",
+    ]
+    return markdown_table(head, body)
+
+
+def interim_markdown(rows: list[dict], at_most: int = 10) -> str:
+    """The trials done and up to ``at_most`` periodic checks per condition of
+    :func:`experiments.report.interim.interim`'s rows."""
+    body = [
+        [
+            name(r),
+            f"{r['seeds']}",
+            "/".join(f"{x:,.0f}" for x in r["trials_done"]) + f" of {r['trials']:,}",
+            f"{r['chunk']}",
+        ]
+        for r in rows
+    ]
+    text = "*Interim* (not finished: no final evaluation yet; from the checkpoints):\n\n"
+    text += markdown_table(
+        ["condition", "seeds", "trials done (min/median/max)", "last chunk"], body
+    )
+    table = checks_markdown(rows, at_most)
+    text += "\n\n" + (
+        "*Periodic checks so far* (mean action, test world, the seeds still training):\n\n" + table
+        if table
+        else "No periodic checks (evaluation.check_episodes = 0)."
+    )
+    return text
+
+
+def _pair_name(a: dict, b: dict) -> str:
+    """``run: realistic vs ideal, progress p[, …]`` (``run_a vs run_b: …`` for two runs)."""
+    runs = a["run"] if a["run"] == b["run"] else f"{a['run']} vs {b['run']}"
+    return name({**a, "run": runs, "sonar": f"{a['sonar']} vs {b['sonar']}"})
+
+
+def markdown(
+    rows: list[dict], effects: list[dict], versus_rows: list[dict] = (), checks: int = 0
+) -> str:
+    head = [
+        "condition",
+        "seeds × trials",
+        "learned at end (mean action)",
+        "sampled actions",
+        "useful at end",
+        "lasting check; trials to it (q25/median/q75)",
+        "speed m/s, median [IQR]",
+        "collisions / 100 m, median [IQR]",
+        "wanderer: speed, collisions / 100 m",
+        "diverged",
+        "trapped",
+        "units",
+        "training, last 10 %: speed, collisions / 100 m",
+    ]
+    body = []
+    for r in rows:
+        if "lasting" in r:
+            q = r["trials_to_lasting_check"]
+            tq = "—" if q is None else "/".join(f"{x:.0f}" for x in q)
+            lasting = f"{pct(r['lasting'])}; {tq}"
+        else:
+            lasting = "—"
+        w = r["wanderer"]
+        t = r["train_last10"]
+        body.append(
+            [
+                name(r),
+                f"{r['seeds']} × {r['trials']}",
+                pct(r["learned_at_end"]),
+                pct(r["learned_sampled"]),
+                pct(r["useful_at_end"]),
+                lasting,
+                _med(r["speed"]),
+                _med(r["collisions_per_100m"], "{:.1f}"),
+                f"{w['speed'][1]:.2f}, {w['collisions_per_100m'][1]:.1f}",
+                pct(r["diverged"]),
+                pct(r["trapped"]),
+                f"{r['units'][1]:.0f}",
+                f"{t['speed'][1]:.2f}, {t['collisions_per_100m'][1]:.1f}",
+            ]
+        )
+    text = markdown_table(head, body)
+    g = rows[0]["goal"] if rows else {"speed": GOAL_SPEED, "collisions_per_100m": GOAL_COLLISIONS}
+    text += (
+        f"\n\n*Useful*: mean action, test world, >= {g['speed']:g} m/s and <= "
+        f"{g['collisions_per_100m']:g} collisions per 100 m on the final evaluation."
+    )
+    cost = []
+    for r in rows:
+        f = r["first_check_passed"]
+        cost.append(
+            [
+                name(r),
+                _med(r["collisions_total"], "{:.0f}"),
+                _med(r["collisions_to_first_check"], "{:.0f}"),
+                f"{f['k']} of {f['n']}",
+                pct(r["useful_and_lasting"]) if "useful_and_lasting" in r else "—",
+            ]
+        )
+    text += "\n\n" + markdown_table(
+        [
+            "condition",
+            "training collisions, whole run: median [IQR]",
+            "until the first passing check (seeds that passed one)",
+            "seeds that passed a check",
+            "useful at end and lasting",
+        ],
+        cost,
+    )
+    table = checks_markdown(rows, checks)
+    if table:
+        text += "\n\n*Periodic checks* (mean action, test world, the seeds still training):\n\n"
+        text += table
+    if versus_rows:
+        lines = []
+        for v in versus_rows:
+            lines.append(
+                [
+                    f"{name(v['a'])} vs {name(v['reference'])}",
+                    _points(v["learned_difference"]),
+                    _points(v["useful_difference"]),
+                    _interval(v["collisions_total_median_difference"], "{:+.0f}"),
+                    _interval(v["p_fewer_collisions_total"]),
+                    f"{v['mann_whitney_p']:.2g}",
+                ]
+            )
+        text += "\n\n" + markdown_table(
+            [
+                "condition vs reference",
+                "learned at end: difference (95 % bootstrap)",
+                "useful at end: difference",
+                "training collisions: median difference",
+                "P(fewer training collisions)",
+                "Mann-Whitney p",
+            ],
+            lines,
+        )
+    if effects:
+        lines = []
+        for e in effects:
+            lines.append(
+                [
+                    _pair_name(e["a"], e["b"]),
+                    _points(e["learned_difference"]),
+                    _points(e["useful_difference"]),
+                    _interval(e["speed_median_difference"], "{:+.3f}"),
+                    _interval(e["collisions_median_difference"], "{:+.2f}"),
+                    _interval(e["p_fewer_collisions"]),
+                    f"{e['mann_whitney_p']:.2g}",
+                    "; ".join(
+                        "—" if e[k] is None else str(e[k])
+                        for k in ("seeds_needed_for_learned", "seeds_needed_for_useful")
+                    ),
+                ]
+            )
+        text += "\n\n" + markdown_table(
+            [
+                "realistic vs idealized",
+                "learned at end: difference (95 % bootstrap)",
+                "useful at end: difference",
+                "speed m/s: median difference",
+                "collisions / 100 m: median difference",
+                "P(fewer collisions / 100 m)",
+                "Mann-Whitney p",
+                "seeds per condition for 80 % power: learned; useful",
+            ],
+            lines,
+        )
+    return text
