@@ -4,8 +4,9 @@ controller step, and of the whole training step of the avoidance experiment for 
 Written from the paper's equations and the docstrings of :mod:`dcsjax.reinforce` and
 :mod:`dcsjax.network`, as Python loops over units and dimensions (no vectorized NumPy in the
 controller), so that an error in the vectorized, masked JAX code does not have a twin here.
-Used by ``tests/test_reference_numpy.py`` (the JAX step and this one must agree on every field)
-and by ``experiments/bench/train.py`` (:func:`numpy_training_loop`, the NumPy baseline).
+Used by ``tests/test_dcsjax/test_reference_numpy.py`` (the JAX step and this one must agree
+on every field) and by ``experiments/bench/reference.py`` (``numpy_training_loop``, the
+training benchmark's NumPy baseline).
 
 **Precision [decision]: float64.** The JAX code runs in float32; the reference converts the
 float32 inputs exactly to float64 and computes in float64, so it is the (nearly) exact value of

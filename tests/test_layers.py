@@ -1,10 +1,12 @@
 """The layers run one way: ``dcsjax`` (the DCS library) ← ``sim`` (the environment) ← the
-experiment library ``experiments.avoidance`` ← the benchmarks and profiles ``experiments.bench``
-and, beside them, the reports ``experiments.report`` (neither uses the other) ← the
-command-line programs in ``experiments/``.
+experiment library ``experiments.avoidance`` ← its sweeps ``experiments.sweep`` ← the benchmarks
+and profiles ``experiments.bench`` and, beside them, the reports ``experiments.report`` (neither
+uses the other) ← the command-line programs in ``experiments/``.
 
 Checked on the source (every import statement of every module, at any depth) and on a fresh
-interpreter; and the installed package works outside the checkout."""
+interpreter; and the installed package works outside the checkout. No two modules of the
+project share a name (the NumPy references of ``dcsjax`` and ``sim`` excepted: each mirrors
+its own package)."""
 
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import shutil
 import subprocess
 import sys
 import venv
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -21,28 +24,34 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("dcsjax", "sim", "experiments")
 
-
-BENCH = 3  # the benchmarks and profiles, and beside them the reports
-# the packages of layer 3: each may use its own modules, not the other's
+SWEEP = 3
+BENCH = 4  # the benchmarks and profiles, and beside them the reports
+# the packages of layer 4: each may use its own modules, not the other's
 BESIDE = ("experiments.bench", "experiments.report")
-PROGRAM = 4
+PROGRAM = 5
+
+
+def _in(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
 
 
 def _package(module: str) -> str | None:
-    """The layer-3 package ``module`` belongs to (None: not one)."""
-    return next((p for p in BESIDE if module == p or module.startswith(p + ".")), None)
+    """The layer-4 package ``module`` belongs to (None: not one)."""
+    return next((p for p in BESIDE if _in(module, p)), None)
 
 
 def layer(module: str) -> int:
-    """0: dcsjax, 1: sim, 2: the experiment library, 3: the benchmarks and profiles and the
-    reports, 4: a command-line program."""
+    """0: dcsjax, 1: sim, 2: the experiment library, 3: its sweeps, 4: the benchmarks and
+    profiles and the reports, 5: a command-line program."""
     top = module.split(".")[0]
     if top == "dcsjax":
         return 0
     if top == "sim":
         return 1
-    if module == "experiments.avoidance" or module.startswith("experiments.avoidance."):
+    if _in(module, "experiments.avoidance"):
         return 2
+    if _in(module, "experiments.sweep"):
+        return SWEEP
     if _package(module) is not None:
         return BENCH
     return PROGRAM
@@ -93,32 +102,48 @@ ALL = list(modules())
 
 def test_the_checker_sees_every_layer():
     layers = {layer(n) for n, _ in ALL}
-    assert layers == {0, 1, 2, BENCH, PROGRAM}
-    assert layer("experiments.avoidance.cli") == 2 and layer("experiments.sweep") == PROGRAM
+    assert layers == {0, 1, 2, SWEEP, BENCH, PROGRAM}
+    assert layer("experiments.avoidance.cli") == 2 and layer("experiments.dcs_demo") == PROGRAM
+    assert layer("experiments.sweep") == SWEEP and layer("experiments.sweep.cli") == SWEEP
     assert layer("experiments.bench") == BENCH and layer("experiments.bench.train") == BENCH
     assert layer("experiments.benchmarks") == PROGRAM  # a prefix of the name is not the package
-    # the benchmarks use the libraries and each other; the experiment library not them
+    assert layer("experiments.sweeps") == PROGRAM
+    # the benchmarks use the libraries, the sweeps and each other; the experiment library not
     assert layer_allows("experiments.bench.train", "experiments.bench.measure")
     assert layer_allows("experiments.bench.measure", "experiments.avoidance.program")
-    assert layer_allows("experiments.bench.sim", "sim.reference_numpy")
+    assert layer_allows("experiments.bench.measure", "experiments.sweep.plan")
+    assert layer_allows("experiments.bench.simulator", "sim.reference_numpy")
     assert not layer_allows("experiments.avoidance.api", "experiments.bench.reference")
     assert not layer_allows("experiments.avoidance", "experiments.bench")
-    assert not layer_allows("experiments.bench.train", "experiments.sweep")
-    assert layer_allows("experiments.sweep", "experiments.bench.measure")
+    # the sweeps use the experiment library, it not them; neither the benchmarks nor reports
+    assert layer_allows("experiments.sweep.plan", "experiments.avoidance.setup")
+    assert not layer_allows("experiments.avoidance.api", "experiments.sweep")
+    assert not layer_allows("experiments.sweep.runner", "experiments.bench.measure")
+    assert not layer_allows("experiments.sweep.runner", "experiments.report.tables")
     assert not layer_allows("experiments.sweep", "experiments.dcs_demo")
     # the reports beside the benchmarks: they use the libraries and themselves, the experiment
     # library not them, a program may
     assert layer("experiments.report") == BENCH and layer("experiments.report.compare") == BENCH
     assert layer("experiments.reports") == PROGRAM
-    assert layer_allows("experiments.report.tables", "experiments.avoidance.results")
+    assert layer_allows("experiments.report.tables", "experiments.avoidance.datasets")
     assert layer_allows("experiments.report.markdown", "experiments.report.tables")
     assert layer_allows("experiments.report.tables", "dcsjax.stats")
-    assert not layer_allows("experiments.avoidance.sweep", "experiments.report.tables")
     assert not layer_allows("experiments.avoidance", "experiments.report")
     assert not layer_allows("experiments.report.compare", "experiments.bench.measure")
     assert not layer_allows("experiments.bench.train", "experiments.report")
-    assert not layer_allows("experiments.report", "experiments.sweep")
-    assert layer_allows("experiments.sweep", "experiments.report")
+    assert layer_allows("experiments.dcs_demo", "experiments.report")
+
+
+def test_no_two_modules_share_a_name():
+    """A module's name says one thing: ``report``, ``sweep``, ``results``, ``grid`` … exist
+    once in the project. The NumPy references (``dcsjax.reference_numpy``,
+    ``sim.reference_numpy``) each mirror their own package, and every package has its
+    ``__init__``/``__main__``/``cli``."""
+    excepted = {"__main__", "cli", "reference_numpy"}
+    # a package counts by its own name (its __init__), so a package and a module clash too
+    names = Counter(name.split(".")[-1] for name, _ in ALL)
+    twice = sorted(n for n, c in names.items() if c > 1 and n not in excepted)
+    assert not twice, twice
 
 
 @pytest.mark.parametrize("name, path", ALL, ids=[n for n, _ in ALL])
@@ -179,10 +204,11 @@ def test_importing_the_library_loads_neither_the_environment_nor_the_experiment(
     assert r.returncode == 0, r.stderr
 
 
-def test_importing_the_experiment_library_loads_no_benchmark():
+def test_importing_the_experiment_library_loads_no_sweep_no_benchmark_and_no_report():
     code = (
         "import sys, experiments.avoidance; "
-        "bad = [m for m in sys.modules if m.startswith('experiments.bench')]; "
+        "bad = [m for m in sys.modules if m.startswith(('experiments.bench', "
+        "'experiments.report', 'experiments.sweep'))]; "
         "assert not bad, bad"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)

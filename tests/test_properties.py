@@ -396,10 +396,11 @@ def _config_ranges():
     out["controller.kohonen"] = ("choice", ["modulated", "plain"])
     out["controller.lateral"] = ("choice", ["dense", "lists"])
     # keys valid only together with others (tested where they are defined): early stopping
-    # needs evaluation.check_episodes (tests/test_early_stop.py), controller.init's choices
-    # need a rules file or pretrain_units <= n_max (tests/test_prior_knowledge.py); wall
+    # needs evaluation.check_episodes (tests/test_experiments/test_early_stop.py),
+    # controller.init's choices need a rules file or pretrain_units <= n_max
+    # (tests/test_experiments/test_prior_knowledge.py); wall
     # culling's slots must hold the segments near a robot in both worlds, which the sonar
-    # range and the footprint set (tests/test_wall_culling.py)
+    # range and the footprint set (tests/test_sim/test_wall_culling.py)
     del out["criterion.early_stop"]
     del out["run.cull_slots"]
     return out

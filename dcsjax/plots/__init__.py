@@ -63,7 +63,7 @@ Decisions:
 
 from __future__ import annotations
 
-from dcsjax.plots.grid import heatmap, sensitivity
+from dcsjax.plots.hyperparameters import heatmap, sensitivity
 from dcsjax.plots.metrics import Metric as Metric
 from dcsjax.plots.metrics import censored, final_mean, metric_over_seeds, reached, summarize
 from dcsjax.plots.runs import distribution, learning_curves

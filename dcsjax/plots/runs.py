@@ -10,7 +10,6 @@ import matplotlib.pyplot as plt
 import numpy as np
 import xarray as xr
 
-from dcsjax.plots.common import auto_log, new_ax, pooled_note
 from dcsjax.plots.metrics import Metric, metric_label, metric_over_seeds
 from dcsjax.plots.selection import (
     RUN_DIMS,
@@ -22,6 +21,7 @@ from dcsjax.plots.selection import (
     select,
     sort_axes,
 )
+from dcsjax.plots.style import auto_log, new_ax, pooled_note
 from dcsjax.stats import moving_average, quantile_band
 from dcsjax.validation import ConfigError, check_choice, check_int, check_real
 

@@ -43,15 +43,15 @@ Recommended defaults
 
 Layout
 ------
-:mod:`~dcsjax.stats.common` (result types, input checks), :mod:`~dcsjax.stats.resampling`
+:mod:`~dcsjax.stats.base` (result types, input checks), :mod:`~dcsjax.stats.resampling`
 (the bootstrap engine), :mod:`~dcsjax.stats.bootstrap` (bootstrap CIs, :func:`iqm`),
 :mod:`~dcsjax.stats.two_sample` (tests and effect sizes), :mod:`~dcsjax.stats.rates`,
 :mod:`~dcsjax.stats.multiple_testing`, :mod:`~dcsjax.stats.planning` (power, seeds needed) and
 :mod:`~dcsjax.stats.curves` (learning curves). Import from :mod:`dcsjax.stats` itself.
 """
 
+from dcsjax.stats.base import Estimate, TestResult
 from dcsjax.stats.bootstrap import bootstrap_ci, difference_ci, iqm
-from dcsjax.stats.common import Estimate, TestResult
 from dcsjax.stats.curves import learning_curve_band, moving_average, quantile_band
 from dcsjax.stats.multiple_testing import benjamini_hochberg, holm
 from dcsjax.stats.planning import power, seeds_needed

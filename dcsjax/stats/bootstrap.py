@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from scipy import stats as _st
 
-from dcsjax.stats.common import Estimate, as_array, nan_check, need, sample_1d
+from dcsjax.stats.base import Estimate, as_array, nan_check, need, sample_1d
 from dcsjax.stats.resampling import (
     CHUNK_ELEMENTS,
     apply_statistic,

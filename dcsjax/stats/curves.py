@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 
-from dcsjax.stats.common import as_numbers
+from dcsjax.stats.base import as_numbers
 from dcsjax.validation import ConfigError, check_int, check_real
 
 __all__ = ["learning_curve_band", "moving_average", "quantile_band"]

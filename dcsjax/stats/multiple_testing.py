@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dcsjax.stats.common import check_alpha
+from dcsjax.stats.base import check_alpha
 from dcsjax.validation import ConfigError, check_real
 
 __all__ = ["benjamini_hochberg", "holm"]

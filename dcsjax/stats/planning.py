@@ -7,7 +7,7 @@ import math
 
 from scipy import stats as _st
 
-from dcsjax.stats.common import check_alpha
+from dcsjax.stats.base import check_alpha
 from dcsjax.validation import ConfigError, check_choice, check_int, check_real
 
 __all__ = ["power", "seeds_needed"]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats as _st
 
-from dcsjax.stats.common import NAN_POLICIES, Estimate, as_array, check_confidence, nan_check, need
+from dcsjax.stats.base import NAN_POLICIES, Estimate, as_array, check_confidence, nan_check, need
 from dcsjax.validation import ConfigError, check_choice, check_int, check_real
 
 __all__ = ["clopper_pearson_interval", "rate", "wilson_interval"]

@@ -9,7 +9,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy import stats as _st
 
-from dcsjax.stats.common import NAN_POLICIES, check_confidence
+from dcsjax.stats.base import NAN_POLICIES, check_confidence
 from dcsjax.validation import ConfigError, check_choice, check_int
 
 __all__ = [

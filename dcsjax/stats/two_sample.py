@@ -8,7 +8,7 @@ import math
 import numpy as np
 from scipy import stats as _st
 
-from dcsjax.stats.common import (
+from dcsjax.stats.base import (
     NAN_POLICIES,
     Estimate,
     TestResult,

@@ -10,7 +10,8 @@ world with learning frozen (the "learned" criterion: :mod:`experiments.avoidance
 
 From Python::
 
-    from experiments.avoidance import train, sweep_or_load, evaluate, load, load_agent
+    from experiments.avoidance import train, evaluate, load, load_agent
+    from experiments.sweep import sweep_or_load
     ds = train(seeds=8, trials=300)            # the results as an xarray.Dataset
     sw = sweep_or_load("runs/lr", {"reinforce.beta_mu": [1e-4, 3e-4]}, seeds=8, trials=300)
 
@@ -32,10 +33,11 @@ installed ``dcsjax-avoidance``). One concern per module:
 * :mod:`~experiments.avoidance.driver` — chunks, checkpoints, resume, progress;
 * :mod:`~experiments.avoidance.summary` — the results arrays, the summary, provenance;
 * :mod:`~experiments.avoidance.figures` — the run's plots;
-* :mod:`~experiments.avoidance.results` — loading results (sweep parts merged), agents, rules;
+* :mod:`~experiments.avoidance.datasets` — loading results as datasets (sweep parts merged),
+  agents, rules;
 * :mod:`~experiments.avoidance.outdir` — the results directory and its lock;
-* :mod:`~experiments.avoidance.sweep` — grids of traced parameters as one program;
-* :mod:`~experiments.avoidance.grid` — the axes and points of a sweep's grid;
+* :mod:`~experiments.avoidance.grid` — the axes and points of a grid (the sweeps of
+  :mod:`experiments.sweep` and the reports use them);
 * :mod:`~experiments.avoidance.api` — ``train``, ``evaluate``;
 * :mod:`~experiments.avoidance.cli` — the command line.
 
@@ -52,66 +54,48 @@ from experiments.avoidance.api import (
     train,
     train_or_load,
 )
-from experiments.avoidance.build import build_params, load_worlds
 from experiments.avoidance.config import (
     DEFAULTS,
     SCHEMA,
-    STATIC_KEYS,
-    Static,
     describe_keys,
     resolve_config,
-    resolve_key,
-    static_of,
     validate_config,
 )
+from experiments.avoidance.datasets import explain, load_agent, load_agents
 from experiments.avoidance.driver import Stop
 from experiments.avoidance.pretrain import demonstrations, pretrained_network
-from experiments.avoidance.program import TRIAL_VARS, Program, get_program
-from experiments.avoidance.results import explain, load_agent, load_agents
 from experiments.avoidance.rules import load_rules, rules_path
 from experiments.avoidance.setup import Setup, resolve
-from experiments.avoidance.streams import run_keys
 from experiments.avoidance.summary import (
     final_collision_rate,
     met_criterion,
-    summarize,
     trials_to_criterion,
 )
-from experiments.avoidance.sweep import sweep_or_load
 
+# What a user calls: train, evaluate and load runs; configure them; the prior knowledge; the
+# run's resolved setup; the experiment's metrics for dcsjax.plots. The program's pieces
+# (build_params, static_of, get_program, run_keys, summarize, ...) stay in their modules.
 __all__ = [
     "DEFAULTS",
     "SCHEMA",
-    "STATIC_KEYS",
-    "TRIAL_VARS",
-    "Program",
     "Setup",
-    "Static",
     "Stop",
-    "build_params",
     "demonstrations",
     "describe_keys",
     "evaluate",
     "evaluate_initial",
     "explain",
     "final_collision_rate",
-    "get_program",
     "load",
     "load_agent",
     "load_agents",
     "load_rules",
-    "load_worlds",
     "make_config",
     "met_criterion",
     "pretrained_network",
     "resolve",
     "resolve_config",
-    "resolve_key",
     "rules_path",
-    "run_keys",
-    "static_of",
-    "summarize",
-    "sweep_or_load",
     "train",
     "train_or_load",
     "trials_to_criterion",

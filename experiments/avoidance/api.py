@@ -29,9 +29,9 @@ from experiments.avoidance.config import (
     update_config,
     with_defaults,
 )
+from experiments.avoidance.datasets import explain, load_agents
 from experiments.avoidance.outdir import claim
 from experiments.avoidance.program import EVAL_VARS
-from experiments.avoidance.results import explain, load_agents
 from experiments.avoidance.setup import resolve
 from experiments.avoidance.summary import provenance, summarize
 
@@ -111,9 +111,9 @@ def train(
             R.save_arrays(odir / "results", arrays, meta)
             R.atomic_write_text(odir / "summary.json", json.dumps(summary, indent=1))
             if plots:
-                from experiments.avoidance.figures import write_plots
+                from experiments.avoidance.figures import write_run_plots
 
-                write_plots(odir, cfg, arrays, run, log=say)
+                write_run_plots(odir, cfg, arrays, run, log=say)
             R.atomic_write_text(odir / "rules_seed0.txt", explain(odir, 0) + "\n")
     ds = R.to_dataset(arrays, meta, record)
     return (ds, run["carry"]["agent"]) if return_agents else ds
@@ -122,7 +122,7 @@ def train(
 def load(path):
     """The results dataset of a run or sweep directory (see :func:`experiments.avoidance.
     results.load`)."""
-    from experiments.avoidance.results import load as _load
+    from experiments.avoidance.datasets import load as _load
 
     return _load(path)
 

@@ -173,7 +173,7 @@ def main(argv=None) -> int:
 
 def _main(args, argv) -> int:
     from experiments.avoidance.api import train
-    from experiments.avoidance.results import explain
+    from experiments.avoidance.datasets import explain
 
     if args.explain is not None:
         if args.out is None:

@@ -13,7 +13,7 @@ from experiments.avoidance.build import load_worlds
 from sim import render
 
 
-def write_plots(out: Path, cfg: dict, arrays: dict, run: dict, log=print) -> None:
+def write_run_plots(out: Path, cfg: dict, arrays: dict, run: dict, log=print) -> None:
     """The run's figures in ``out/plots/``: Fig. 6 analogues (TD error, reinforcement), units
     and collisions, trials to criterion, Fig. 5 analogues (seed 0's trajectories)."""
     import matplotlib

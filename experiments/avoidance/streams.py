@@ -40,7 +40,7 @@ Experiment-wide streams, the same for every run (integer seeds of NumPy or of on
 [decision] Before this table, streams were salts folded into the run's key directly (7, 11,
 13, 3, 977 + i, 1999), the same keys as training steps 7, 11, …: the first three episodes of
 each final-evaluation condition drew from the keys of training step 977 + i. The test
-``tests/test_streams.py`` checks that no stream's key equals a training step's key.
+``tests/test_experiments/test_streams.py`` checks that no stream's key equals a training step's key.
 """
 
 from __future__ import annotations

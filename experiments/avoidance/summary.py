@@ -335,3 +335,10 @@ def met_criterion(ds):
 
     out = reached(ds, "trials_to_criterion", long_name="fraction that ever met the criterion")
     return out.rename("met_criterion")
+
+
+def markdown_table(head: list[str], rows: list[list[str]]) -> str:
+    """A Markdown table: a header row, the separator, one line per row of cells (the one
+    helper of the sweep's table and the report's tables)."""
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    return "\n".join(lines + ["| " + " | ".join(cells) + " |" for cells in rows])

@@ -7,8 +7,8 @@ import them. Run from the repository root:
   ``python -m experiments.bench.train`` (``--profile``, ``--ab``, ``--n-max``, ``--end-to-end``);
 * :mod:`~experiments.bench.gpu` — the training step's scaling curve on one accelerator, up to
   its memory limit: ``python -m experiments.bench.gpu --out runs/bench/gpu.json``;
-* :mod:`~experiments.bench.sim` — the simulator's throughput, JAX against NumPy:
-  ``python -m experiments.bench.sim``;
+* :mod:`~experiments.bench.simulator` — the simulator's throughput, JAX against NumPy:
+  ``python -m experiments.bench.simulator``;
 * :mod:`~experiments.bench.gymnax` — the gymnax client against the simulator's own step:
   ``python -m experiments.bench.gymnax``;
 * :mod:`~experiments.bench.batch_invariance` — how far a seed's run depends on its batch:

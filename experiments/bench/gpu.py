@@ -118,7 +118,7 @@ def bench_train_runner(args) -> Callable[[int, bool, float], Outcome]:
     return run_one
 
 
-def report(outcomes: list[Outcome], ended: str, argv: list[str]) -> dict:
+def gpu_report(outcomes: list[Outcome], ended: str, argv: list[str]) -> dict:
     """The JSON record of a scan."""
     ok = [o for o in outcomes if o.status == "ok"]
     best = max(ok, key=lambda o: o.row["agent_steps_per_s"]) if ok else None
@@ -216,7 +216,7 @@ def main(argv=None) -> int:
             print(f"error: --{name.replace('_', '-')} must be > 0", file=sys.stderr)
             return 2
     outcomes, ended = scan(bench_train_runner(args), seeds, args.budget)
-    rec = report(outcomes, ended, argv)
+    rec = gpu_report(outcomes, ended, argv)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(rec, indent=2) + "\n")
     if any(r["status"] == "ok" for r in rec["sizes"]):

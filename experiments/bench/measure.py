@@ -168,7 +168,7 @@ def default_steps(n_seeds: int) -> int:
     return int(min(2000, max(100, AGENT_STEP_BUDGET // n_seeds)))
 
 
-def make_config(n_seeds: int, n_steps: int, trials: int, sets=()):
+def bench_config(n_seeds: int, n_steps: int, trials: int, sets=()):
     """The benchmark's configuration: defaults, ``sets`` (``KEY=VALUE``) and the sizes."""
     return resolve_config(None, list(sets), seeds=n_seeds, trials=trials, chunk_steps=n_steps)
 
@@ -205,7 +205,7 @@ def bench_jax(
 ) -> dict:
     """Time ``Program.chunk`` for ``n_seeds`` seeds (see the module docstring), split over
     ``devices`` local devices as ``train()`` splits them (``jax.shard_map``)."""
-    cfg = make_config(n_seeds, n_steps, trials, sets)
+    cfg = bench_config(n_seeds, n_steps, trials, sets)
     s = resolve(cfg, n_devices=devices)
     st, prog, params, skeys = s.static, s.program, s.params, s.run_keys
     train_keys = s.keys("train")
@@ -236,7 +236,7 @@ def bench_jax(
             times.append(time.perf_counter() - t0)
         # other hyper-parameter values, same static configuration: must not recompile
         sets2 = [*sets, f"beta_mu={2.0 * cfg['reinforce']['beta_mu']!r}"]
-        cfg2 = make_config(n_seeds, n_steps, trials, sets2)
+        cfg2 = bench_config(n_seeds, n_steps, trials, sets2)
         assert resolve(cfg2, n_devices=devices).static == st
         params2 = build_params(cfg2)
         cache0 = chunk_cache_size(prog)
@@ -304,7 +304,7 @@ def bench_ab(
     each."""
     sides = {}
     for name, sets in (("a", sets_a), ("b", sets_b)):
-        sides[name] = _side(resolve(make_config(n_seeds, n_steps, trials, sets), n_devices=1))
+        sides[name] = _side(resolve(bench_config(n_seeds, n_steps, trials, sets), n_devices=1))
     row = {"seeds": n_seeds, "sets_a": list(sets_a), "sets_b": list(sets_b)}
     return _alternate(sides, row, n_steps, repeats, log)
 
@@ -315,13 +315,13 @@ def bench_sweep_ab(
     """A sweep's ``Program.chunk`` (the grid ``grid`` x ``n_seeds`` seeds per point, one
     batch on one device) with a per-run copy of every traced parameter (A, as sweeps ran
     before ``Static.shared_params``) against the leaves no grid point changes passed once (B,
-    :func:`experiments.avoidance.sweep.setups`), in alternation as :func:`bench_ab`."""
+    :func:`experiments.sweep.setups`), in alternation as :func:`bench_ab`."""
     from pathlib import Path
 
-    from experiments.avoidance import sweep as SW
+    import experiments.sweep as SW
 
     plan = SW.make_plan(
-        make_config(n_seeds, n_steps, trials, sets), SW.parse_grid(grid), n_devices=1
+        bench_config(n_seeds, n_steps, trials, sets), SW.parse_grid(grid), n_devices=1
     )
     sides = {}
     for name, share in (("a", False), ("b", True)):
@@ -438,7 +438,7 @@ def bench_capacity(
     constants; ``1e9 / fixed_ns`` bounds the agent-steps/s any smaller network could reach."""
     sides = {}
     for n in n_max_list:
-        cfg = make_config(n_seeds, n_steps, trials, [*sets, f"controller.n_max={n}"])
+        cfg = bench_config(n_seeds, n_steps, trials, [*sets, f"controller.n_max={n}"])
         sides[n] = _side(resolve(cfg, n_devices=1))
     first = _rounds(sides, repeats)
     rows = []
@@ -485,7 +485,7 @@ def bench_capacity(
 
 def bench_numpy(n_steps: int, trials: int, sets=()) -> dict:
     """The NumPy reference loop for one seed, ``n_steps`` steps, the same parameters."""
-    cfg = make_config(1, max(10, n_steps), trials, sets)
+    cfg = bench_config(1, max(10, n_steps), trials, sets)
     st = static_of(cfg)
     out = numpy_training_loop(
         n_steps, seed=0, params=build_params(cfg), n_max=st.n_max, kohonen_mode=st.kohonen

@@ -34,7 +34,7 @@ from dcsjax.reinforce import eligibilities
 from experiments.avoidance import streams
 from experiments.avoidance.program import TRIAL_VARS, trial_record
 from experiments.avoidance.setup import resolve
-from experiments.bench.measure import make_config
+from experiments.bench.measure import bench_config
 from sim import psi
 
 
@@ -53,7 +53,7 @@ def profile(
 ) -> dict:
     """The pieces of one step timed at ``batch`` seeds after ``warm_steps`` of training, each
     as a scan of ``k_steps`` iterations, median of ``repeats`` (see the module docstring)."""
-    cfg = make_config(batch, warm_steps, trials, sets)
+    cfg = bench_config(batch, warm_steps, trials, sets)
     s = resolve(cfg, n_devices=1)
     st, prog, params = s.static, s.program, s.params
     train_keys = s.keys("train")

@@ -25,7 +25,7 @@ def numpy_training_loop(
 ) -> dict:
     """``n_steps`` iterations of the avoidance experiment's loop for one seed, in plain NumPy.
 
-    One iteration does the work of one iteration of ``experiments.avoidance.Program.steps``:
+    One iteration does the work of one iteration of ``experiments.avoidance.program.Program.steps``:
     the controller step (:func:`controller_step`: forward, readout, TD error, actor/critic,
     resource, divergence check, Hebbian, Kohonen, insertion, action draw), the per-trial
     metrics (accumulated, written once per trial), then the simulator
@@ -42,7 +42,7 @@ def numpy_training_loop(
     footprint see only the world's valid wall segments (the JAX arrays are padded to
     ``max_segments`` and masked).
 
-    Args: ``params``: the dict of :func:`experiments.avoidance.build_params` (default: that
+    Args: ``params``: the dict of :func:`experiments.avoidance.build.build_params` (default: that
     of the experiment's default config); ``n_max``,
     ``kohonen_mode``: the controller's static choices; ``sim_config``: a
     :class:`sim.SimConfig` (default ``SimConfig(max_segments=64)``).

@@ -31,6 +31,7 @@ from pathlib import Path
 from experiments.bench.measure import (
     bench_ab,
     bench_capacity,
+    bench_config,
     bench_jax,
     bench_numpy,
     bench_sweep_ab,
@@ -38,13 +39,12 @@ from experiments.bench.measure import (
     default_steps,
     end_to_end,
     machine_info,
-    make_config,
     peak_rss_bytes,
 )
 from experiments.bench.profile import profile
 
 # the names tests and callers use from here (the measuring code: experiments.bench.measure)
-__all__ = ["compile_logging", "default_steps", "main", "make_config", "parse_args"]
+__all__ = ["compile_logging", "default_steps", "main", "bench_config", "parse_args"]
 
 PROG = "python -m experiments.bench.train"
 DEFAULT_SEEDS = (1, 16, 64, 256, 1024, 4096)

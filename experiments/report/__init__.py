@@ -36,14 +36,14 @@ Modules
 package's names ``interim`` and ``markdown`` are the functions (their modules:
 ``importlib.import_module("experiments.report.markdown")``). The experiment library
 (:mod:`experiments.avoidance`) does not import this package; the Markdown tables of both come
-from :func:`experiments.avoidance.markdown.markdown_table`.
+from :func:`experiments.avoidance.summary.markdown_table`.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from experiments.avoidance.markdown import markdown_table
+from experiments.avoidance.summary import markdown_table
 from experiments.report.interim import interim
 from experiments.report.markdown import (
     checks_markdown,

@@ -25,8 +25,8 @@ import numpy as np
 
 from dcsjax.stats import mann_whitney, wilson_interval
 from dcsjax.validation import ConfigError
-from experiments.avoidance.markdown import markdown_table
-from experiments.avoidance.results import load
+from experiments.avoidance.datasets import load
+from experiments.avoidance.summary import markdown_table
 from experiments.report.tables import TRAPPED_RUN
 
 

@@ -3,13 +3,13 @@ periodic checks, the comparisons with a reference and realistic vs idealized son
 (:func:`markdown`, of :func:`experiments.report.tables.record`'s rows), and the interim
 report of runs that have not finished (:func:`interim_markdown`, of
 :func:`experiments.report.interim.interim`'s rows). The tables themselves:
-:func:`experiments.avoidance.markdown.markdown_table`."""
+:func:`experiments.avoidance.summary.markdown_table`."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from experiments.avoidance.markdown import markdown_table
+from experiments.avoidance.summary import markdown_table
 from experiments.report.tables import GOAL_COLLISIONS, GOAL_SPEED
 
 

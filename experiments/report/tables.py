@@ -58,7 +58,7 @@ from dcsjax.stats import (
     wilson_interval,
 )
 from dcsjax.validation import ConfigError
-from experiments.avoidance.results import load
+from experiments.avoidance.datasets import load
 from experiments.avoidance.streams import SEEDS
 from experiments.avoidance.summary import TRAPPED_RUN
 

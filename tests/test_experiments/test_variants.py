@@ -10,6 +10,8 @@ import sim
 from dcsjax import network as net
 from dcsjax.reinforce import ReinforceDCS, ReinforceParams
 from experiments import avoidance as A
+from experiments.avoidance.build import build_params
+from experiments.avoidance.config import STATIC_KEYS
 from sim.reference_numpy import NumpyLabmate
 
 
@@ -44,9 +46,9 @@ def test_progress_reward_adds_its_weight_per_metre():
 
 def test_progress_is_a_traced_config_key():
     cfg = A.resolve_config(sets=["reward.progress=5"])
-    p = A.build_params(cfg)
+    p = build_params(cfg)
     assert float(p["sim_train"].reward_progress) == 5.0 == float(p["sim_test"].reward_progress)
-    assert ("reward", "progress") not in A.STATIC_KEYS
+    assert ("reward", "progress") not in STATIC_KEYS
     with pytest.raises(Exception, match="reward_progress"):
         A.resolve_config(sets=["reward.progress=-1"])
 

@@ -11,20 +11,25 @@ from dcsjax.validation import ConfigError
 from experiments import avoidance as A
 from experiments.avoidance import cli
 from experiments.avoidance import config as C
+from experiments.avoidance.build import build_params
+from experiments.avoidance.config import static_of
 from experiments.avoidance.outdir import claim
+from experiments.avoidance.program import get_program
+from experiments.avoidance.streams import run_keys
 from experiments.avoidance.summary import _check_arrays
 
-SMALL = ["controller.n_max=12", "evaluation.episodes=2", "evaluation.check_episodes=2"]
+# the tiny run of conftest.py with short final evaluations and checks
+SMALL = ["evaluation.episodes=2", "evaluation.check_episodes=2"]
 
 
-def test_a_frozen_seed_stops_learning_and_spares_the_others():
+def test_a_frozen_seed_stops_learning_and_spares_the_others(tiny_config):
     """A seed whose ``frozen`` flag is set learns nothing (its network and optimiser state stay
     as they were) while it keeps driving; the other seeds are bit-identical to a batch in which
     nobody is frozen."""
-    cfg = A.resolve_config(sets=SMALL, seeds=3, trials=50, chunk_steps=60, eval_steps=40)
-    prog = A.get_program(A.static_of(cfg))
-    params = A.build_params(cfg)
-    keys = A.run_keys(0, 3)
+    cfg = tiny_config(*SMALL, seeds=3, trials=50)
+    prog = get_program(static_of(cfg))
+    params = build_params(cfg)
+    keys = run_keys(0, 3)
     c0 = prog.chunk(prog.init(keys, params), keys, params, "sim_train", 200, True, True)
     assert not np.asarray(c0["frozen"]).any()
     one = {**c0, "frozen": c0["frozen"].at[0].set(True)}

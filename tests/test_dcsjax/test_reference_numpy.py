@@ -439,7 +439,8 @@ def test_a_wrong_reference_is_caught(monkeypatch, seed, patch, field):
 
 
 def test_numpy_training_loop_runs_the_whole_step():
-    from experiments.avoidance import build_params, resolve_config
+    from experiments.avoidance import resolve_config
+    from experiments.avoidance.build import build_params
     from experiments.bench.reference import numpy_training_loop
 
     params = build_params(resolve_config())

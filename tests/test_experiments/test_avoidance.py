@@ -12,21 +12,16 @@ from dcsjax import results as R
 from dcsjax.validation import ConfigError
 from experiments import avoidance as A
 from experiments.avoidance import driver
+from experiments.avoidance.build import build_params
 from experiments.avoidance.cli import main
-
-# One small static configuration shared by the tests below (compiled once).
-SMALL = ["--seeds", "2", "--trials", "6", "--chunk-steps", "60", "--eval-steps", "40"]
-SMALL_SET = ["controller.n_max=12"]
+from experiments.avoidance.config import static_of
+from experiments.avoidance.program import TRIAL_VARS, get_program
+from experiments.avoidance.streams import run_keys
 
 
 def run(cfg, out, **kw):
     """The host driver on the setup of ``cfg`` (checkpoints in ``out``): the run's arrays."""
     return driver.run(cfg, A.resolve(cfg, out), log=lambda m: None, **kw)
-
-
-def small_cfg(**over):
-    sets = SMALL_SET + [f"{k}={json.dumps(v)}" for k, v in over.items()]
-    return A.resolve_config(None, sets, seeds=2, trials=6, chunk_steps=60, eval_steps=40)
 
 
 # ---- configuration ---------------------------------------------------------------------------
@@ -104,8 +99,8 @@ def test_help_lists_every_option(capsys):
 # ---- reinforcement (eqs. 17-18) --------------------------------------------------------------
 
 
-def test_psi_matches_eqs_17_18():
-    p = A.build_params(small_cfg())["sim_train"]
+def test_psi_matches_eqs_17_18(tiny_config):
+    p = build_params(tiny_config())["sim_train"]
     s = jnp.array([0.2, 2.0, 1.1, 0.65, 0.3, 0.3, 0.3, 0.3])
     phi = np.sqrt((np.array([0.2, 2.0, 1.1, 0.65]) - 0.2) / 1.8)
     assert float(sim.psi(s, p)) == pytest.approx(phi.mean(), rel=1e-6)
@@ -118,12 +113,12 @@ def test_psi_matches_eqs_17_18():
 
 
 @pytest.mark.parametrize("v0, turn", [(0.0, 0.0), (0.0, 1.0)])
-def test_standing_still_or_spinning_does_not_meet_the_criterion(v0, turn):
-    cfg = small_cfg(v0=v0, sigma_v0=1e-3, sigma_w0=1e-3, sigma_min=1e-4)
-    st = A.static_of(cfg)
-    prog = A.get_program(st)
-    params = A.build_params(cfg)
-    keys = A.run_keys(0, 2)
+def test_standing_still_or_spinning_does_not_meet_the_criterion(v0, turn, tiny_config):
+    cfg = tiny_config(over=dict(v0=v0, sigma_v0=1e-3, sigma_w0=1e-3, sigma_min=1e-4))
+    st = static_of(cfg)
+    prog = get_program(st)
+    params = build_params(cfg)
+    keys = run_keys(0, 2)
     carry = prog.init(keys, params)
     mu = carry["agent"].net.outputs["mu"].at[:, 0, 1].set(turn)
     carry["agent"] = carry["agent"].replace(
@@ -136,8 +131,8 @@ def test_standing_still_or_spinning_does_not_meet_the_criterion(v0, turn):
 # ---- resume: bit-identical to an uninterrupted run -------------------------------------------
 
 
-def test_resume_is_bit_identical(tmp_path):
-    cfg = small_cfg()
+def test_resume_is_bit_identical(tmp_path, tiny_config):
+    cfg = tiny_config()
     a = tmp_path / "a"
     b = tmp_path / "b"
     for d in (a, b):
@@ -165,7 +160,7 @@ def test_resume_is_bit_identical(tmp_path):
         run(cfg, b, resume=True)
 
 
-def test_a_resumed_run_reports_the_commit_that_finished_it(tmp_path, monkeypatch):
+def test_a_resumed_run_reports_the_commit_that_finished_it(tmp_path, monkeypatch, tiny_config):
     """A run started at one commit and resumed at another: the dataset's ``git_commit`` is the
     finishing commit (its results were written there), the starting one ``started_git_commit``
     (from config.json), and an unchanged entry gets no ``started_`` twin."""
@@ -179,9 +174,9 @@ def test_a_resumed_run_reports_the_commit_that_finished_it(tmp_path, monkeypatch
     out = tmp_path / "r"
     monkeypatch.setattr(api, "provenance", at("aaa"))
     with pytest.raises(A.Stop):
-        A.train(small_cfg(), out, plots=False, log=False, stop_after_chunks=1)
+        A.train(tiny_config(), out, plots=False, log=False, stop_after_chunks=1)
     monkeypatch.setattr(api, "provenance", at("bbb"))
-    ds = A.train(small_cfg(), out, resume=True, plots=False, log=False)
+    ds = A.train(tiny_config(), out, resume=True, plots=False, log=False)
     for d in (ds, A.load(out)):
         assert d.attrs["git_commit"] == "bbb"
         assert d.attrs["started_git_commit"] == "aaa"
@@ -189,16 +184,16 @@ def test_a_resumed_run_reports_the_commit_that_finished_it(tmp_path, monkeypatch
     assert json.loads((out / "config.json").read_text())["provenance"]["git_commit"] == "aaa"
 
 
-def test_training_records_do_not_depend_on_the_chunk_size(tmp_path):
+def test_training_records_do_not_depend_on_the_chunk_size(tmp_path, tiny_config):
     """Each step's key folds in the run's own step count, so chunks of 60 and of 45 steps
     train the same runs: every per-trial record is bit-identical (evaluations happen after
     each chunk, so their schedule does depend on the chunk size)."""
-    a = run(small_cfg(), tmp_path)
-    cfg = small_cfg()
+    a = run(tiny_config(), tmp_path)
+    cfg = tiny_config()
     cfg["run"]["chunk_steps"] = 45
     b = run(cfg, tmp_path)
     assert len(a["evals"]) != len(b["evals"])  # really different chunkings
-    for k in A.TRIAL_VARS:
+    for k in TRIAL_VARS:
         np.testing.assert_array_equal(a["carry"]["buffer"][k], b["carry"]["buffer"][k])
 
 
@@ -206,9 +201,9 @@ def test_training_records_do_not_depend_on_the_chunk_size(tmp_path):
 
 
 @pytest.mark.slow
-def test_command_writes_a_loadable_dataset(tmp_path, capsys):
+def test_command_writes_a_loadable_dataset(tmp_path, capsys, tiny_args):
     out = tmp_path / "run"
-    assert main([*SMALL, "--set", SMALL_SET[0], "--out", str(out)]) == 0
+    assert main([*tiny_args, "--out", str(out)]) == 0
     ds = A.load(out)
     assert {k: ds.sizes[k] for k in ("seed", "trial")} == {"seed": 2, "trial": 6}
     assert dict(ds.sizes) == {
@@ -252,7 +247,7 @@ def test_command_writes_a_loadable_dataset(tmp_path, capsys):
         A.load(out)
 
 
-def test_cpu_devices_option_splits_the_runs_and_refuses_conflicts(tmp_path):
+def test_cpu_devices_option_splits_the_runs_and_refuses_conflicts(tmp_path, tiny_args):
     """``--cpu-devices 2`` starts JAX with two host devices, so the runs are split over them
     (the provenance lists both); a bad count or a conflicting XLA_FLAGS is one line, exit 2,
     before anything is written."""
@@ -264,15 +259,15 @@ def test_cpu_devices_option_splits_the_runs_and_refuses_conflicts(tmp_path):
     def cli(*args, flags=""):
         env = {**os.environ, "XLA_FLAGS": flags}
         return subprocess.run(
-            [sys.executable, "-m", "experiments.avoidance", *SMALL, "--no-plots", *args],
+            [sys.executable, "-m", "experiments.avoidance", *tiny_args, "--no-plots", *args],
             capture_output=True,
             text=True,
             env=env,
-            cwd=Path(__file__).resolve().parents[1],
+            cwd=Path(__file__).resolve().parents[2],
             timeout=300,
         )
 
-    r = cli("--cpu-devices", "2", "--set", SMALL_SET[0], "--out", str(tmp_path / "two"))
+    r = cli("--cpu-devices", "2", "--out", str(tmp_path / "two"))
     assert r.returncode == 0, r.stderr
     prov = json.loads((tmp_path / "two" / "config.json").read_text())["provenance"]
     assert len(prov["devices"]) == 2 and all("cpu" in d.lower() for d in prov["devices"])
@@ -288,8 +283,8 @@ def test_cpu_devices_option_splits_the_runs_and_refuses_conflicts(tmp_path):
 # ---- the environment's reward (eqs. 17-18, r_final) -------------------------------------------
 
 
-def test_the_reward_is_the_environments_with_traced_weights():
-    p = A.build_params(small_cfg(**{"reward.collision": -50.0}))["sim_train"]
+def test_the_reward_is_the_environments_with_traced_weights(tiny_config):
+    p = build_params(tiny_config(over={"reward.collision": -50.0}))["sim_train"]
     prev = jnp.array([2.0, 2.0, 2.0, 2.0, 1.0, 1.0, 1.0, 1.0])
     now = jnp.array([0.2, 2.0, 1.1, 0.65, 0.3, 0.3, 0.3, 0.3])
     phi = np.sqrt((np.array([0.2, 2.0, 1.1, 0.65]) - 0.2) / 1.8)
@@ -313,14 +308,16 @@ def test_the_reward_is_the_environments_with_traced_weights():
 # ---- training from Python ---------------------------------------------------------------------
 
 
-def test_train_from_python_equals_the_command_and_counts_agree(tmp_path, capsys):
+def test_train_from_python_equals_the_command_and_counts_agree(
+    tmp_path, capsys, tiny_config, tiny_args
+):
     """``train(config)`` returns the dataset in memory, equal to what the command writes; the
     progress line counts what the summary counts."""
     lines = []
-    ds, agents = A.train(small_cfg(), log=lines.append, return_agents=True)
+    ds, agents = A.train(tiny_config(), log=lines.append, return_agents=True)
     assert not list(tmp_path.iterdir())  # nothing on disk
     out = tmp_path / "cli"
-    assert main([*SMALL, "--set", SMALL_SET[0], "--no-plots", "--out", str(out)]) == 0
+    assert main([*tiny_args, "--no-plots", "--out", str(out)]) == 0
     capsys.readouterr()
     disk = A.load(out)
     for v in disk.data_vars:
@@ -334,7 +331,7 @@ def test_train_from_python_equals_the_command_and_counts_agree(tmp_path, capsys)
     one = A.load_agent(out, 1)
     for x, y in zip(jax.tree.leaves(one), jax.tree.leaves(jax.tree.map(lambda a: a[1], agents))):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    ev_mem = A.evaluate(agents, small_cfg(), steps=30)
+    ev_mem = A.evaluate(agents, tiny_config(), steps=30)
     ev_dir = A.evaluate(out, steps=30)
     for v in ev_mem.data_vars:
         np.testing.assert_array_equal(ev_mem[v].values, ev_dir[v].values)

@@ -1,7 +1,7 @@
 """Simulator throughput: JAX (jit + vmap + lax.scan) against a plain NumPy loop for one robot.
 
-    python -m experiments.bench.sim            # batches 1 ... 4096, 100 steps per scan
-    python -m experiments.bench.sim --quick    # a short run
+    python -m experiments.bench.simulator            # batches 1 ... 4096, 100 steps per scan
+    python -m experiments.bench.simulator --quick    # a short run
 
 Prints JSON: robot-steps per second for each batch size, for ``LabmateEnv.batch_step``
 (orientation behaviour in a separate, compacted pass) and for plain ``vmap(step)`` (the
@@ -88,7 +88,7 @@ def bench_numpy(params, config, n_steps):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(
-        prog="python -m experiments.bench.sim", description=__doc__.splitlines()[0]
+        prog="python -m experiments.bench.simulator", description=__doc__.splitlines()[0]
     )
     ap.add_argument("--quick", action="store_true", help="few batch sizes, 20 steps")
     ap.add_argument("--steps", type=int, default=None, help="steps per scan (default 100)")

@@ -60,7 +60,10 @@ def test_default_steps_and_argument_errors(capsys):
 
 @pytest.mark.slow
 def test_small_benchmark_reports_consistent_numbers(tmp_path):
-    from experiments.avoidance import TRIAL_VARS, build_params, get_program, run_keys, static_of
+    from experiments.avoidance.build import build_params
+    from experiments.avoidance.config import static_of
+    from experiments.avoidance.program import TRIAL_VARS, get_program
+    from experiments.avoidance.streams import run_keys
 
     seeds, steps, trials = 2, 50, 20
     out = B.main(
@@ -99,7 +102,7 @@ def test_small_benchmark_reports_consistent_numbers(tmp_path):
     if ch["jit_cache_size_before"] is not None:
         assert ch["jit_cache_size_after"] == ch["jit_cache_size_before"] == 1
     # state bytes per seed: the carry's shapes computed independently (no arrays made)
-    cfg = B.make_config(seeds, steps, trials)
+    cfg = B.bench_config(seeds, steps, trials)
     prog = get_program(static_of(cfg))
     shapes = jax.eval_shape(prog.init, run_keys(0, seeds), build_params(cfg))
 

@@ -1,5 +1,5 @@
-"""``python -m experiments.sweep``: a grid of traced hyper-parameters × seeds as one vmapped
-program (the library: :mod:`experiments.avoidance.sweep`).
+"""The command line of ``python -m experiments.sweep`` (the console script ``dcsjax-sweep``): a
+grid of traced hyper-parameters × seeds as one vmapped program.
 
     python -m experiments.sweep --grid reinforce.beta_mu=1e-3,3e-3,1e-2 \\
         --grid reinforce.beta_sigma=logspace:-4:-2:5 --seeds 64 --trials 5000 --out runs/lr
@@ -12,7 +12,9 @@ import sys
 
 from dcsjax.validation import ConfigError, check_int, check_real
 from experiments.avoidance.cli import add_config_args, config_from_args, parser, run_cli
-from experiments.avoidance.sweep import make_plan, parse_grid, run_sweep, sweep_record
+from experiments.avoidance.grid import parse_grid
+from experiments.sweep.plan import make_plan, sweep_record
+from experiments.sweep.runner import run_sweep
 
 
 def parse_args(argv):
@@ -118,7 +120,3 @@ def _main(args, argv) -> int:
         handle_sigint=True,
     )
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

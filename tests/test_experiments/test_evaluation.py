@@ -13,6 +13,8 @@ import sim
 from dcsjax.validation import ConfigError
 from experiments import avoidance as A
 from experiments.avoidance import evaluation as E
+from experiments.avoidance.config import static_of
+from experiments.avoidance.program import get_program
 from sim.worlds import np_point_segment_distance
 
 
@@ -71,19 +73,11 @@ def test_pooled_metrics_and_intervals_against_a_hand_computation():
 
 
 @pytest.fixture(scope="module")
-def small():
-    cfg = A.resolve_config(
-        sets=["controller.n_max=12", "evaluation.episodes=4"],
-        seeds=4,
-        trials=6,
-        chunk_steps=60,
-        eval_steps=60,
-    )
-    st = A.static_of(cfg)
-    prog = A.get_program(st)
-    params = A.build_params(cfg)
-    keys = A.run_keys(0, 4)
-    return cfg, prog, params, keys, prog.init(keys, params)["agent"]
+def small(tiny_setup):
+    """The tiny run of ``conftest.py`` at 4 seeds, 4 final episodes and 60 evaluation steps."""
+    s = tiny_setup("evaluation.episodes=4", seeds=4, eval_steps=60)
+    prog, params, keys = s.program, s.params, s.run_keys
+    return s.config, prog, params, keys, prog.init(keys, params)["agent"]
 
 
 def test_a_controller_that_stands_still_drives_nowhere_and_fails(small):
@@ -107,7 +101,7 @@ def test_a_runs_evaluation_does_not_depend_on_its_batch_mates(small):
     batch of four (up to float32 rounding of the batch shape)."""
     cfg, prog, params, keys, agents = small
     full = E.run_final_evaluation(prog, agents, params, keys, cfg)
-    two = A.get_program(dataclasses.replace(A.static_of(cfg), n_seeds=2))
+    two = get_program(dataclasses.replace(static_of(cfg), n_seeds=2))
     half = jax.tree.map(lambda x: x[:2], agents)
     part = E.run_final_evaluation(two, half, params, keys[:2], cfg)
     for c in E.CONDITIONS:

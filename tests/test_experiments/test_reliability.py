@@ -34,25 +34,11 @@ from experiments.avoidance import driver
 from experiments.avoidance import setup as setup_mod
 from experiments.avoidance.cli import main as avoidance_main
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
-# In-process runs: the static configuration of tests/test_avoidance.py (compiled once).
-SMALL = [
-    "--seeds",
-    "2",
-    "--trials",
-    "6",
-    "--chunk-steps",
-    "60",
-    "--eval-steps",
-    "40",
-    "--set",
-    "controller.n_max=12",
-    "--no-plots",
-]
 # Subprocess runs: long enough (about 30 chunks) to be killed in the middle. No final
 # evaluation (its compilation in every subprocess is the slowest part; resuming a run with one
-# is tested in-process with SMALL).
+# is tested in-process with the tiny run of conftest.py).
 KILL = [
     "--seeds",
     "3",
@@ -104,9 +90,9 @@ def tmp_files(d: Path) -> list[Path]:
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory) -> Path:
+def reference(tmp_path_factory, small) -> Path:
     out = tmp_path_factory.mktemp("reference") / "run"
-    assert avoidance_main([*SMALL, "--out", str(out)]) == 0
+    assert avoidance_main([*small, "--out", str(out)]) == 0
     meta = json.loads((out / "checkpoint.json").read_text())
     assert meta["chunk"] >= 1, "the small run must take at least two chunks"
     return out
@@ -140,7 +126,7 @@ needs_proc = pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="need
 
 
 @pytest.fixture(scope="module")
-def partial(reference, tmp_path_factory) -> Path:
+def partial(reference, tmp_path_factory, small) -> Path:
     """An unfinished run: killed while writing its second checkpoint (chunk 0 is saved)."""
     if not Path("/proc/self/fd").is_dir():
         pytest.skip("needs /proc")
@@ -148,7 +134,7 @@ def partial(reference, tmp_path_factory) -> Path:
     with pytest.MonkeyPatch.context() as mp:
         _fail_on(mp, "checkpoint.npz", 2, Killed())
         with pytest.raises(Killed):
-            avoidance_main([*SMALL, "--out", str(out)])
+            avoidance_main([*small, "--out", str(out)])
     assert json.loads((out / "checkpoint.json").read_text())["chunk"] == 0
     assert not (out / "results.npz").exists()
     return out
@@ -256,12 +242,14 @@ CORRUPTIONS = [
 
 
 @pytest.mark.parametrize(("damage", "name", "what"), CORRUPTIONS)
-def test_damaged_checkpoint_is_refused_and_left_untouched(partial_copy, capsys, damage, name, what):
+def test_damaged_checkpoint_is_refused_and_left_untouched(
+    partial_copy, capsys, damage, name, what, small
+):
     run = partial_copy
     damage(run)
     before = digest(run)
     capsys.readouterr()
-    rc = avoidance_main([*SMALL, "--out", str(run), "--resume"])
+    rc = avoidance_main([*small, "--out", str(run), "--resume"])
     line = one_error_line(capsys.readouterr().err)
     assert rc == 2
     names = name if isinstance(name, tuple) else (name,)
@@ -310,9 +298,9 @@ def test_results_npz_that_is_not_a_zip_is_refused(tmp_path):
         R.load_arrays(tmp_path / "r")
 
 
-def test_checkpoint_of_another_configuration_is_refused(partial_copy, capsys):
+def test_checkpoint_of_another_configuration_is_refused(partial_copy, capsys, small):
     before = digest(partial_copy)
-    rc = avoidance_main([*SMALL, "--out", str(partial_copy), "--resume", "--set", "gamma=0.5"])
+    rc = avoidance_main([*small, "--out", str(partial_copy), "--resume", "--set", "gamma=0.5"])
     line = one_error_line(capsys.readouterr().err)
     assert rc == 2 and "options differ" in line and "reinforce.gamma" in line
     assert digest(partial_copy) == before
@@ -409,12 +397,14 @@ def test_save_arrays_failing_at_the_json_keeps_a_loadable_pair(tmp_path, monkeyp
 
 
 @needs_proc
-def test_cli_disk_full_at_the_first_write_stops_before_training(tmp_path, capsys, monkeypatch):
+def test_cli_disk_full_at_the_first_write_stops_before_training(
+    tmp_path, capsys, monkeypatch, small
+):
     """config.json is written before anything is compiled: a full disk shows up there."""
     seen = _fail_on(monkeypatch, "config.json", 1, _enospc())
     monkeypatch.setattr(driver, "run", lambda *a, **k: pytest.fail("training started"))
     out = tmp_path / "run"
-    assert avoidance_main([*SMALL, "--out", str(out)]) == 2
+    assert avoidance_main([*small, "--out", str(out)]) == 2
     assert seen["n"] == 1
     line = one_error_line(capsys.readouterr().err)
     assert "No space left on device" in line
@@ -423,30 +413,32 @@ def test_cli_disk_full_at_the_first_write_stops_before_training(tmp_path, capsys
 
 
 @needs_proc
-def test_cli_disk_full_during_a_checkpoint(reference, tmp_path, capsys, monkeypatch):
+def test_cli_disk_full_during_a_checkpoint(reference, tmp_path, capsys, monkeypatch, small):
     """ENOSPC on the second checkpoint: one line, exit 2, the first checkpoint intact, no
     temp file, no results; after space is freed ``--resume`` finishes bit-identically."""
     out = tmp_path / "run"
     _fail_on(monkeypatch, "checkpoint.npz", 2, _enospc())
-    assert avoidance_main([*SMALL, "--out", str(out)]) == 2
+    assert avoidance_main([*small, "--out", str(out)]) == 2
     line = one_error_line(capsys.readouterr().err)
     assert "No space left on device" in line
     assert not tmp_files(out) and not (out / "results.npz").exists()
     _, meta = R.load_arrays(out / "checkpoint")
     assert meta["chunk"] == 0  # the last good checkpoint
     monkeypatch.undo()
-    assert avoidance_main([*SMALL, "--out", str(out), "--resume"]) == 0
+    assert avoidance_main([*small, "--out", str(out), "--resume"]) == 0
     arrays_identical(reference, out)
 
 
 @needs_proc
-def test_kill_between_checkpoint_files_loses_at_most_one_chunk(reference, tmp_path, monkeypatch):
+def test_kill_between_checkpoint_files_loses_at_most_one_chunk(
+    reference, tmp_path, monkeypatch, small
+):
     out = tmp_path / "run"
     _fail_on(monkeypatch, "checkpoint.json", 2, Killed())  # after the 2nd npz is in place
     with pytest.raises(Killed):
-        avoidance_main([*SMALL, "--out", str(out)])
+        avoidance_main([*small, "--out", str(out)])
     monkeypatch.undo()
-    assert avoidance_main([*SMALL, "--out", str(out), "--resume"]) == 0
+    assert avoidance_main([*small, "--out", str(out), "--resume"]) == 0
     arrays_identical(reference, out)
 
 
@@ -455,29 +447,31 @@ def test_kill_between_checkpoint_files_loses_at_most_one_chunk(reference, tmp_pa
 # --------------------------------------------------------------------------------------------
 
 
-def test_output_under_a_regular_file_is_refused_before_training(tmp_path, capsys, monkeypatch):
+def test_output_under_a_regular_file_is_refused_before_training(
+    tmp_path, capsys, monkeypatch, small
+):
     """(Works as root, which ignores permission bits.)"""
     f = tmp_path / "somefile"
     f.write_text("keep me")
     monkeypatch.setattr(driver, "run", lambda *a, **k: pytest.fail("training started"))
-    assert avoidance_main([*SMALL, "--out", str(f / "x")]) == 2
+    assert avoidance_main([*small, "--out", str(f / "x")]) == 2
     line = one_error_line(capsys.readouterr().err)
     assert "somefile" in line
     assert f.read_text() == "keep me" and sorted(tmp_path.iterdir()) == [f]
     # an --out that is itself a file is refused (without --overwrite) and kept
-    assert avoidance_main([*SMALL, "--out", str(f)]) == 2
+    assert avoidance_main([*small, "--out", str(f)]) == 2
     assert "pass --overwrite" in one_error_line(capsys.readouterr().err)
     assert f.read_text() == "keep me"
 
 
 @pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root ignores chmod")
-def test_output_in_read_only_directory_is_refused(tmp_path, capsys, monkeypatch):
+def test_output_in_read_only_directory_is_refused(tmp_path, capsys, monkeypatch, small):
     parent = tmp_path / "ro"
     parent.mkdir()
     parent.chmod(0o500)
     monkeypatch.setattr(driver, "run", lambda *a, **k: pytest.fail("training started"))
     try:
-        assert avoidance_main([*SMALL, "--out", str(parent / "x")]) == 2
+        assert avoidance_main([*small, "--out", str(parent / "x")]) == 2
         line = one_error_line(capsys.readouterr().err)
         assert "ermission" in line
         assert list(parent.iterdir()) == []
@@ -542,21 +536,23 @@ BAD_INPUTS = [
 
 
 @pytest.mark.parametrize(("args", "pattern"), BAD_INPUTS)
-def test_bad_input_gives_one_line_naming_the_problem(tmp_path, capsys, monkeypatch, args, pattern):
+def test_bad_input_gives_one_line_naming_the_problem(
+    tmp_path, capsys, monkeypatch, args, pattern, small
+):
     monkeypatch.setattr(
         setup_mod, "get_program", lambda *a: pytest.fail("compiled for a bad input")
     )
     out = tmp_path / "out"
-    assert avoidance_main([*SMALL, *args(tmp_path), "--out", str(out)]) == 2
+    assert avoidance_main([*small, *args(tmp_path), "--out", str(out)]) == 2
     line = one_error_line(capsys.readouterr().err)
     assert re.search(pattern, line), line
     assert not out.exists()
 
 
-def test_config_file_not_utf8(tmp_path, capsys):
+def test_config_file_not_utf8(tmp_path, capsys, small):
     out = tmp_path / "out"
     assert (
-        avoidance_main([*SMALL, "--config", _config(tmp_path, b"\xff\xfe{}"), "--out", str(out)])
+        avoidance_main([*small, "--config", _config(tmp_path, b"\xff\xfe{}"), "--out", str(out)])
         == 2
     )
     assert "config.json" in one_error_line(capsys.readouterr().err)
@@ -705,3 +701,9 @@ def test_sigkill_then_resume_is_bit_identical(cli_env, tmp_path):
         s.pop("wall_seconds")
         assert "final_evaluation" not in s
     assert a == b
+
+
+@pytest.fixture(scope="session")
+def small(tiny_args):
+    """In-process runs: the tiny run of ``conftest.py`` (compiled once per process), no plots."""
+    return [*tiny_args, "--no-plots"]

@@ -36,7 +36,7 @@ def test_the_scan_stops_at_the_memory_limit_and_reports_the_best_size():
     assert [c[0] for c in calls] == [1024, 2048, 4096, 8192, 16384, 32768]
     assert [c[1] for c in calls] == [True] + [False] * 5  # the NumPy reference once
     assert ended.startswith("memory limit: 32768 seeds")
-    rec = G.report(outcomes, ended, ["--start", "1024"])
+    rec = G.gpu_report(outcomes, ended, ["--start", "1024"])
     assert rec["best"] == {"seeds": 4096, "agent_steps_per_s": 1e6}  # first of the plateau
     assert rec["ratio_best_to_numpy"] == pytest.approx(1e6 / 500.0)
     assert rec["target_met"] is False

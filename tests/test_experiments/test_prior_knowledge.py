@@ -19,12 +19,14 @@ from dcsjax import network as net
 from dcsjax.validation import ConfigError
 from experiments import avoidance as A
 from experiments.avoidance import pretrain
-from experiments.avoidance.build import controller, initial_agent, sim_config
+from experiments.avoidance.build import build_params, controller, initial_agent, sim_config
 from experiments.avoidance.cli import main
-from experiments.avoidance.config import with_defaults
+from experiments.avoidance.config import static_of, with_defaults
 from experiments.avoidance.evaluation import CONDITIONS
+from experiments.avoidance.program import get_program
+from experiments.avoidance.streams import run_keys
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 LABMATE = A.rules_path("labmate")
 RECORDS = json.loads(LABMATE.read_text())
 NEW_KEYS = ("init", "rules", "pretrain_samples", "pretrain_units")
@@ -76,13 +78,13 @@ def test_eq16_default_and_old_configs_give_todays_initial_agent_bit_for_bit():
     ctl = controller(100, "modulated")
     today = ctl.prior(2.0, 0.3, 0.1, 0.3)  # what initial_agent built before controller.init
     for c in (cfg, with_defaults(old)):
-        params = A.build_params(c)
+        params = build_params(c)
         assert set(params["prior"]) == {"v0", "sigma_v0", "sigma_w0"}
         got = initial_agent(ctl, params)
         assert jax.tree.structure(got) == jax.tree.structure(today)
         for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(today)):
             assert x.dtype == y.dtype and np.array_equal(np.asarray(x), np.asarray(y))
-    carry = A.get_program(A.static_of(cfg)).init(A.run_keys(0, 2), A.build_params(cfg))
+    carry = get_program(static_of(cfg)).init(run_keys(0, 2), build_params(cfg))
     for x, y in zip(jax.tree.leaves(carry["agent"]), jax.tree.leaves(today)):
         for seed in range(2):
             assert np.array_equal(np.asarray(x)[seed], np.asarray(y))
@@ -99,7 +101,7 @@ def test_imported_rules_reproduce_their_consequents_at_their_antecedents():
     e_j‖²/d²) (here up to 0.79 rad/s, rule 3 against its mirror rule 2); with d = 0.1 m (the
     nearest two centers are 0.33 m apart) every rule's consequent is reproduced within 1e-4."""
     cfg = rules_cfg()
-    params = A.build_params(cfg)
+    params = build_params(cfg)
     agent = initial_agent(CTL, params)
     ante = np.array([r["if"] for r in RECORDS])
     mu_r = np.array([r["then"]["mu"] for r in RECORDS])
@@ -249,7 +251,7 @@ def test_labmate_rules_turn_away_from_a_wall_on_the_correct_side(sonar):
     shipped rules turn it away from the wall — left (ω > 0) when the wall is nearer on its
     right (heading rotated counter-clockwise from the wall's normal), right when nearer on its
     left — and the closer the wall, the slower it drives; free space drives on at ~0.3 m/s."""
-    params = A.build_params(rules_cfg(LABMATE, f"sim.sonar={sonar}"))
+    params = build_params(rules_cfg(LABMATE, f"sim.sonar={sonar}"))
     agent = initial_agent(CTL, params)
     p = sim.make_params(_room(), sonar=sonar, noise=0.0, config=sim.SimConfig(max_segments=8))
     cases = [
@@ -271,7 +273,7 @@ def test_labmate_rules_drive_away_from_a_wall_in_the_simulator():
     """Driven by its mean action for 6 s from 0.8 m in front of a wall at ±35°, the robot turns
     away on the side the wall is not (its heading leaves the wall's normal) and never touches
     it; the eq. 16 rule alone drives into it."""
-    params = A.build_params(rules_cfg())
+    params = build_params(rules_cfg())
     ctl = controller(100, "modulated")
     rules_agent = initial_agent(ctl, params)
     eq16 = ctl.prior(2.0, 0.3, 0.1, 0.3)
@@ -305,14 +307,14 @@ def test_a_new_rules_file_changes_values_not_the_program(tmp_path):
     cfg = rules_cfg()
     other = _write(tmp_path, RECORDS[:4], "four.json")
     cfg4 = rules_cfg(other)
-    st = A.static_of(cfg)
-    assert st == A.static_of(cfg4) == A.static_of(A.resolve_config(None, []))
-    prog = A.get_program(st)
-    keys = A.run_keys(0, 2)  # as the other tests: one compiled init for rules and pre-training
-    eq16 = jax.eval_shape(prog.init, keys, A.build_params(A.resolve_config(None, [])))
-    carries = [prog.init(keys, A.build_params(cfg))]
+    st = static_of(cfg)
+    assert st == static_of(cfg4) == static_of(A.resolve_config(None, []))
+    prog = get_program(st)
+    keys = run_keys(0, 2)  # as the other tests: one compiled init for rules and pre-training
+    eq16 = jax.eval_shape(prog.init, keys, build_params(A.resolve_config(None, [])))
+    carries = [prog.init(keys, build_params(cfg))]
     compiled = prog.init._cache_size()
-    carries.append(prog.init(keys, A.build_params(cfg4)))
+    carries.append(prog.init(keys, build_params(cfg4)))
     assert prog.init._cache_size() == compiled  # the second rule base reused the program
     for c in carries:
         assert jax.tree.structure(c) == jax.tree.structure(eq16)
@@ -335,7 +337,7 @@ def pretrained():
     held-out readings: other start poses (free_poses seed 1; its robot 0, at the world's start
     like the training data's, is left out) and other sonar noise."""
     cfg = A.resolve_config(None, ["controller.init=pretrained", "pretrain_samples=16000"])
-    params = A.build_params(cfg)
+    params = build_params(cfg)
     agent = initial_agent(CTL, params)
     p = params["sim_train"]
     env = sim.LabmateEnv(sim_config(p.world.max_segments))
@@ -384,21 +386,21 @@ def test_pretraining_is_built_once_and_is_the_same_for_every_seed(pretrained, mo
 
     monkeypatch.setattr(pretrain, "demonstrations", refuse)
     monkeypatch.setattr(pretrain, "fit_mu", refuse)
-    again = A.build_params(cfg)
+    again = build_params(cfg)
     for x, y in zip(
         jax.tree.leaves(again["prior"]["net"]), jax.tree.leaves(params["prior"]["net"])
     ):
         assert np.array_equal(np.asarray(x), np.asarray(y))
-    prog = A.get_program(A.static_of(cfg))
-    keys = A.run_keys(0, 2)
+    prog = get_program(static_of(cfg))
+    keys = run_keys(0, 2)
     carry = prog.init(keys, params)
-    shapes = jax.eval_shape(prog.init, keys, A.build_params(A.resolve_config(None, [])))
+    shapes = jax.eval_shape(prog.init, keys, build_params(A.resolve_config(None, [])))
     assert jax.tree.structure(carry) == jax.tree.structure(shapes)
     for x, y in zip(jax.tree.leaves(carry["agent"].net), jax.tree.leaves(agent.net)):
         assert np.array_equal(np.asarray(x)[0], np.asarray(y))
         assert np.array_equal(np.asarray(x)[1], np.asarray(y))
     lists_cfg = A.resolve_config(None, [*_sets(cfg), "controller.lateral=lists"])
-    lists = A.build_params(lists_cfg)["prior"]["net"]
+    lists = build_params(lists_cfg)["prior"]["net"]
     dense = params["prior"]["net"]
     np.testing.assert_array_equal(net.lateral_matrix(lists), net.lateral_matrix(dense))
     np.testing.assert_array_equal(lists.centers, dense.centers)
@@ -415,8 +417,8 @@ def _sets(cfg):
 def test_rules_follow_the_lateral_storage():
     """controller.lateral = lists: the rules network has the same connections (all pairs) as the
     dense one, and the same consequents."""
-    dense = A.build_params(rules_cfg())["prior"]["net"]
-    lists = A.build_params(rules_cfg(LABMATE, "controller.lateral=lists"))["prior"]["net"]
+    dense = build_params(rules_cfg())["prior"]["net"]
+    lists = build_params(rules_cfg(LABMATE, "controller.lateral=lists"))["prior"]["net"]
     c = np.asarray(net.lateral_matrix(lists))
     np.testing.assert_array_equal(c, np.asarray(net.lateral_matrix(dense)))
     assert np.all(c[:9, :9] == 1.0 - np.eye(9)) and not c[9:].any()

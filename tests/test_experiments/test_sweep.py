@@ -22,12 +22,14 @@ import pytest
 from dcsjax import results as R
 from dcsjax.validation import ConfigError
 from experiments import avoidance as A
-from experiments import sweep as S
+from experiments import sweep as SW
 from experiments.avoidance import driver
 from experiments.avoidance import grid as G
-from experiments.avoidance import sweep as SW
+from experiments.avoidance.program import get_program
+from experiments.avoidance.summary import summarize
+from experiments.sweep import cli as S
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BASE = ["--seeds", "6", "--trials", "12", "--chunk-steps", "200", "--eval-steps", "30"]
 GRID = ["--grid", "beta_mu=1e-4,3e-4", "--grid", "sonar=realistic,ideal"]
 VARS = ("collided", "steps", "td_error", "reinforcement", "units", "eval_speed", "learned")
@@ -69,7 +71,7 @@ def test_grid_point_equals_a_plain_run_with_that_config(full, tmp_path):
         None, ["beta_mu=3e-4"], seeds=6, trials=12, chunk_steps=200, eval_steps=30, sonar="ideal"
     )
     run = driver.run(cfg, A.resolve(cfg, tmp_path, n_devices=1), log=lambda m: None)
-    arrays, _, _ = A.summarize(cfg, run)
+    arrays, _, _ = summarize(cfg, run)
     point = full.sel(beta_mu=3e-4, sonar="ideal")
     n_eval = arrays["eval_speed"].shape[1]
     for v in ("collided", "steps", "td_error", "units", "learned"):
@@ -168,14 +170,14 @@ def test_changing_grid_values_does_not_recompile(full, tmp_path):
     base = A.resolve_config(None, [], seeds=6, trials=12, chunk_steps=200, eval_steps=30)
     plan = SW.make_plan(base, SW.parse_grid(["beta_mu=1e-4,3e-4", "sonar=realistic,ideal"]))
     job = SW.setups(plan, tmp_path)[0]
-    prog = A.get_program(job.static)
+    prog = get_program(job.static)
     fn = prog.compiled_chunks[0]  # compiled by the `full` sweep
     before = fn._cache_size()
     plan2 = SW.make_plan(base, SW.parse_grid(["beta_mu=2e-3,5e-3", "sonar=ideal,realistic"]))
     job2 = SW.setups(plan2, tmp_path)[0]
     other = SW.setups(SW.make_plan(base, SW.parse_grid(["beta_mu=2e-3,5e-3"])), tmp_path)[0]
     assert other.static != job.static
-    assert job2.static == job.static and A.get_program(job2.static) is prog
+    assert job2.static == job.static and get_program(job2.static) is prog
     c = prog.init(job2.run_keys, job2.params)
     keys = job2.keys("train")
     prog.chunk(c, keys, job2.params, "sim_train", n_steps=200, learn=True, record=True)

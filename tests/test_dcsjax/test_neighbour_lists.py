@@ -122,7 +122,9 @@ def test_config_and_state_size():
 
 
 def test_experiment_config_selects_the_lists():
-    from experiments.avoidance import get_program, resolve_config, static_of
+    from experiments.avoidance import resolve_config
+    from experiments.avoidance.config import static_of
+    from experiments.avoidance.program import get_program
 
     st = static_of(resolve_config(None, ["controller.lateral=lists", "controller.max_degree=9"]))
     assert (st.lateral, st.max_degree) == ("lists", 9)

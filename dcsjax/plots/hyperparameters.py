@@ -11,9 +11,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import xarray as xr
 
-from dcsjax.plots.common import auto_log, new_ax, pooled_note
 from dcsjax.plots.metrics import Metric, summarize
 from dcsjax.plots.selection import check_axis, check_ds, check_var, fmt, is_numeric, select
+from dcsjax.plots.style import auto_log, new_ax, pooled_note
 from dcsjax.validation import ConfigError
 
 

@@ -1,0 +1,69 @@
+"""What the tests share: the tiny configurations of the avoidance experiment and their fixtures.
+
+One tiny static configuration (2 seeds, 6 trials, chunks of 60 steps, 40 evaluation steps, at
+most 12 units) serves the command-line tests, the in-process runs and the reliability tests, so
+each test process compiles its program once. Tests that need other sizes override fields of it
+(``tiny_config(seeds=4, sets=[...])``) instead of writing a configuration of their own.
+
+Tests are grouped by the package they test: ``tests/test_dcsjax/``, ``tests/test_sim/``,
+``tests/test_experiments/`` (named so that no folder of tests shadows the package it tests);
+the tests of the whole project (its layers, docs, notebooks, and the property tests that cross
+packages) sit in ``tests/`` itself.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# the tiny run: the command line's options and the configuration keys it sets
+TINY_SIZE = {"seeds": 2, "trials": 6, "chunk_steps": 60, "eval_steps": 40}
+TINY_SETS = ("controller.n_max=12",)
+
+
+def _cli_size(size: dict) -> list[str]:
+    return [a for k, v in size.items() for a in (f"--{k.replace('_', '-')}", str(v))]
+
+
+def make_tiny_config(*sets: str, over: dict | None = None, **size):
+    """The tiny configuration, resolved and validated: ``sets`` as ``--set`` strings, ``over``
+    as ``{dotted key: value}``, ``size`` replaces the run's size (``seeds``, ``trials``,
+    ``chunk_steps``, ``eval_steps``)."""
+    from experiments.avoidance import resolve_config
+
+    more = [f"{k}={json.dumps(v)}" for k, v in (over or {}).items()]
+    return resolve_config(None, [*TINY_SETS, *sets, *more], **{**TINY_SIZE, **size})
+
+
+@pytest.fixture(scope="session")
+def root() -> Path:
+    """The repository's root."""
+    return ROOT
+
+
+@pytest.fixture(scope="session")
+def tiny_args() -> list[str]:
+    """The tiny run as command-line options (size and ``--set``s), for
+    ``python -m experiments.avoidance``."""
+    return [*_cli_size(TINY_SIZE), *(a for s in TINY_SETS for a in ("--set", s))]
+
+
+@pytest.fixture(scope="session")
+def tiny_config():
+    """A factory of tiny configurations: ``tiny_config(*sets, over={...}, **size)``
+    (:func:`make_tiny_config`)."""
+    return make_tiny_config
+
+
+@pytest.fixture(scope="session")
+def tiny_setup():
+    """A factory of resolved tiny runs: ``tiny_setup(*sets, over=..., **size)`` is the
+    :class:`experiments.avoidance.Setup` (program, parameters, worlds, keys by stream) of that
+    configuration."""
+    from experiments.avoidance import resolve
+
+    return lambda *sets, over=None, **size: resolve(make_tiny_config(*sets, over=over, **size))
