@@ -134,6 +134,44 @@ def test_the_checker_sees_every_layer():
     assert layer_allows("experiments.dcs_demo", "experiments.report")
 
 
+# The experiment library read bottom-up, each layer importing only those below it (and its
+# own modules): configuration -> program -> setup -> driver -> results -> api/cli. [decision]
+# setup above program: a Setup owns its compiled program; summary (the run's arrays and
+# summary) with the driver that produces them.
+AVOIDANCE_LAYERS = (
+    ("configuration", ("config", "streams", "rules", "build", "pretrain")),
+    ("program", ("program", "evaluation", "grid")),
+    ("setup", ("setup",)),
+    ("driver", ("driver", "summary")),
+    ("results", ("datasets", "figures", "outdir")),
+    ("api/cli", ("api", "cli", "__main__", "")),
+)
+
+
+def avoidance_layer(module: str) -> int:
+    """The layer inside ``experiments.avoidance`` of one of its modules."""
+    sub = module.removeprefix("experiments.avoidance").lstrip(".").split(".")[0]
+    return next(i for i, (_, mods) in enumerate(AVOIDANCE_LAYERS) if sub in mods)
+
+
+def test_the_experiment_library_reads_in_layers():
+    mine = [(n, p) for n, p in ALL if _in(n, "experiments.avoidance")]
+    assert {avoidance_layer(n) for n, _ in mine} == set(range(len(AVOIDANCE_LAYERS)))
+    bad = []
+    for name, path in mine:
+        for mod, names, line in project_imports(name, path):
+            if not _in(mod, "experiments.avoidance"):
+                continue
+            targets = [mod] if mod != "experiments.avoidance" else [f"{mod}.{n}" for n in names]
+            for t in targets:
+                if avoidance_layer(t) > avoidance_layer(name):
+                    bad.append(f"{path.relative_to(ROOT)}:{line} imports {t}")
+    assert not bad, bad
+    assert avoidance_layer("experiments.avoidance.setup") > avoidance_layer(
+        "experiments.avoidance.program"
+    )
+
+
 def test_no_two_modules_share_a_name():
     """A module's name says one thing: ``report``, ``sweep``, ``results``, ``grid`` … exist
     once in the project. The NumPy references (``dcsjax.reference_numpy``,
