@@ -126,7 +126,7 @@ def test_the_checker_sees_every_layer():
     assert layer("experiments.report") == BENCH and layer("experiments.report.compare") == BENCH
     assert layer("experiments.reports") == PROGRAM
     assert layer_allows("experiments.report.tables", "experiments.avoidance.datasets")
-    assert layer_allows("experiments.report.markdown", "experiments.report.tables")
+    assert layer_allows("experiments.report.formatting", "experiments.report.tables")
     assert layer_allows("experiments.report.tables", "dcsjax.stats")
     assert not layer_allows("experiments.avoidance", "experiments.report")
     assert not layer_allows("experiments.report.compare", "experiments.bench.measure")
@@ -227,6 +227,26 @@ def test_no_private_attribute_of_another_module_is_used():
                     continue  # type(obj)._RANGES: a class's own table
                 bad.append(f"{path.relative_to(ROOT)}:{node.lineno} .{node.attr}")
     assert not bad, bad
+
+
+def test_no_public_name_of_a_package_hides_one_of_its_modules():
+    """``experiments.report.markdown`` once was both a module and the function the package
+    exports, so ``from experiments.report import markdown`` gave the function: a package's
+    public names and its modules' names are distinct."""
+    import importlib
+    import pkgutil
+
+    clashes = []
+    for name, path in ALL:
+        if path.name != "__init__.py":
+            continue
+        pkg = importlib.import_module(name)
+        subs = {m.name for m in pkgutil.iter_modules(pkg.__path__)}
+        for public in getattr(pkg, "__all__", ()):
+            obj = getattr(pkg, public)
+            if public in subs and getattr(obj, "__name__", "") != f"{name}.{public}":
+                clashes.append(f"{name}.{public}")
+    assert not clashes, clashes
 
 
 def test_importing_the_library_loads_neither_the_environment_nor_the_experiment():

@@ -20,11 +20,11 @@ Modules
     realistic vs idealized (:func:`pairs`, :func:`effect`: bootstrap differences, probability
     of improvement, Mann-Whitney, seeds needed for 80 % power), a condition against a
     reference (:func:`versus`) and the whole JSON record (:func:`record`).
-:mod:`~experiments.report.markdown`
+:mod:`~experiments.report.formatting`
     The rendering: :func:`markdown` (the report), :func:`checks_markdown`,
     :func:`interim_markdown`, and the cells' formats (:func:`pct`, :func:`name`,
     :func:`pick_checks`).
-:mod:`~experiments.report.interim`
+:mod:`~experiments.report.unfinished`
     Runs and sweeps that have not finished: :func:`interim`, from their checkpoints.
 :mod:`~experiments.report.compare`
     The per-run seed statistics (:func:`~experiments.report.compare.stats_of`), their table
@@ -33,8 +33,7 @@ Modules
     once).
 
 :func:`report` is the settling report in one call: its Markdown and its JSON record. The
-package's names ``interim`` and ``markdown`` are the functions (their modules:
-``importlib.import_module("experiments.report.markdown")``). The experiment library
+experiment library
 (:mod:`experiments.avoidance`) does not import this package; the Markdown tables of both come
 from :func:`experiments.avoidance.summary.markdown_table`.
 """
@@ -43,55 +42,42 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from experiments.avoidance.summary import markdown_table
-from experiments.report.interim import interim
-from experiments.report.markdown import (
+from experiments.report.formatting import (
     checks_markdown,
     interim_markdown,
     markdown,
-    name,
     pct,
-    pick_checks,
 )
 from experiments.report.tables import (
-    BOOT_SEED,
     GOAL_COLLISIONS,
     GOAL_SPEED,
     TRAPPED_RUN,
-    check_progress,
     collision_cost,
     conditions,
     effect,
-    label_of,
-    pairs,
     record,
-    row,
     useful,
     versus,
 )
+from experiments.report.unfinished import interim
 
+# What a user calls: the report and its record, its Markdown, the interim report, the
+# statistics of one condition (useful, collision cost, effect, versus) and the goal's
+# thresholds. The rows' helpers (row, pairs, pick_checks, label_of, ...) stay in their modules.
 __all__ = [
-    "BOOT_SEED",
     "GOAL_COLLISIONS",
     "GOAL_SPEED",
     "TRAPPED_RUN",
-    "check_progress",
     "checks_markdown",
     "collision_cost",
     "conditions",
     "effect",
     "interim",
     "interim_markdown",
-    "label_of",
     "markdown",
-    "markdown_table",
-    "name",
-    "pairs",
     "pct",
-    "pick_checks",
     "record",
     "report",
-    "row",
     "useful",
     "versus",
 ]

@@ -1,6 +1,6 @@
 """The settling report's numbers: per condition (a run, or each point of a sweep) what the
 final evaluation says, with intervals, and realistic vs idealized sonar as effect sizes, every
-statistic computed by :mod:`dcsjax.stats` (rendered by :mod:`experiments.report.markdown`).
+statistic computed by :mod:`dcsjax.stats` (rendered by :mod:`experiments.report.formatting`).
 
 Per condition, over its seeds: the fraction **learned at the end** (final evaluation, mean
 action, test world; 95 % Wilson interval) and with sampled actions; the fraction whose periodic

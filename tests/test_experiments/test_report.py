@@ -10,6 +10,7 @@ import xarray as xr
 from dcsjax.stats import seeds_needed, wilson_interval
 from experiments import report as RP
 from experiments.avoidance.evaluation import CONDITIONS
+from experiments.report import formatting as RM
 from experiments.report import tables
 
 
@@ -47,7 +48,7 @@ def _dataset(learned, c100, trapped_run=(0, 0, 0, 0), trials=10):
 
 def test_a_conditions_row_against_a_hand_computation():
     ds = _dataset([True, True, False, False], [1.0, 2.0, 3.0, 9.0], trapped_run=(0, 25, 3, 20))
-    r = RP.row({"run": "x", "sonar": "realistic", "progress": 0.0}, ds)
+    r = tables.row({"run": "x", "sonar": "realistic", "progress": 0.0}, ds)
     assert r["learned_at_end"]["fraction"] == 0.5
     assert r["learned_at_end"]["wilson95"] == list(wilson_interval(2, 4))
     assert r["learned_sampled"]["k"] == 1
@@ -65,7 +66,7 @@ def test_realistic_vs_ideal_effect_and_pairing():
     a = ({"run": "r", "sonar": "realistic", "progress": 5.0}, _dataset([1, 1, 1, 0], [1, 2, 3, 4]))
     b = ({"run": "i", "sonar": "ideal", "progress": 5.0}, _dataset([1, 0, 0, 0], [5, 6, 7, 8]))
     c = ({"run": "i", "sonar": "ideal", "progress": 2.0}, _dataset([1, 0, 0, 0], [5, 6, 7, 8]))
-    (pair,) = RP.pairs([a, b, c])  # progress 2 has no realistic partner
+    (pair,) = tables.pairs([a, b, c])  # progress 2 has no realistic partner
     assert pair[0][0]["run"] == "r" and pair[1][0]["run"] == "i"
     e = RP.effect(a, b)
     d, lo, hi = e["learned_difference"]
@@ -79,7 +80,7 @@ def test_realistic_vs_ideal_effect_and_pairing():
     assert e["p_fewer_collisions"][0] == 1.0  # every realistic seed collides less
     assert e["seeds_needed_for_learned"] == seeds_needed(test="proportions", p1=0.75, p2=0.25)
     assert e["seeds_needed_for_useful"] == seeds_needed(test="proportions", p1=1.0, p2=0.25)
-    text = RP.markdown([RP.row(*a), RP.row(*b)], [e])
+    text = RP.markdown([tables.row(*a), tables.row(*b)], [e])
     assert "r: realistic, progress 5" in text and "+50 points" in text and "+75 points" in text
     assert "| r vs i: realistic vs ideal, progress 5 |" in text
     one = RP.pct({"fraction": 1 / 256, "wilson95": list(wilson_interval(1, 256))})
@@ -111,12 +112,12 @@ def test_useful_policies_and_the_collision_cost_against_a_hand_computation():
     # until the first check: seed 1 paid trials 0 and 1 (2), seed 3 nothing yet (0); seeds 0 and
     # 2 never passed: their whole run
     assert upto.tolist() == [1, 2, 3, 0] and passed.tolist() == [False, True, False, True]
-    r = RP.row({"run": "x", "sonar": "realistic", "progress": 20.0, "init": "rules"}, ds)
+    r = tables.row({"run": "x", "sonar": "realistic", "progress": 20.0, "init": "rules"}, ds)
     assert r["useful_at_end"]["k"] == 2 and r["first_check_passed"]["k"] == 2
     assert r["collisions_to_first_check"] == [0.5, 1.0, 1.5]
     # lasting checks (seeds 1, 2, 3) and useful (0, 3): only seed 3
     assert r["useful_and_lasting"]["k"] == 1
-    assert RP.name(r) == "x: realistic, progress 20, rules"
+    assert RM.name(r) == "x: realistic, progress 20, rules"
 
 
 def test_a_condition_against_a_reference():
@@ -133,7 +134,7 @@ def test_a_condition_against_a_reference():
     assert v["collisions_total_median_difference"][0] == pytest.approx(-0.5)
     # P(prior < scratch) + P(tie) / 2: scratch has 1 for half its seeds, 0 (a tie) for the rest
     assert v["p_fewer_collisions_total"][0] == pytest.approx(0.5 + 0.5 * 0.5)
-    text = RP.markdown([RP.row(*ref)], [], [v])
+    text = RP.markdown([tables.row(*ref)], [], [v])
     assert "rules: realistic, progress 20 vs scratch: realistic, progress 20" in text
     assert "+50 points" in text
 
@@ -166,7 +167,7 @@ def test_the_periodic_checks_against_a_hand_computation():
     ds["check_collisions_per_100m"] = (("seed", "check"), c100.astype(np.float32))
     meets = (speed >= 0.1) & (c100 <= 5.0)
     ds["check_meets"] = (("seed", "check"), meets)
-    cs = RP.row({"run": "x", "sonar": "realistic", "progress": 5.0}, ds)["checks"]
+    cs = tables.row({"run": "x", "sonar": "realistic", "progress": 5.0}, ds)["checks"]
     assert [c["trials_median"] for c in cs] == [110.0, 210.0, 300.0]
     assert [c["meets"]["n"] for c in cs] == [4, 4, 3]
     # check 0: seeds 0 and 3 meet the criterion (seed 1 is slow, seed 2 collides); useful
@@ -178,15 +179,17 @@ def test_the_periodic_checks_against_a_hand_computation():
     assert cs[2]["meets"]["k"] == 3 and cs[2]["useful"]["k"] == 3
     assert cs[2]["speed"] == pytest.approx([0.25, 0.3, 0.35])
     assert cs[2]["meets"]["wilson95"] == list(wilson_interval(3, 3))
-    text = RP.checks_markdown([RP.row({"run": "x", "sonar": "realistic", "progress": 5.0}, ds)], 2)
+    text = RP.checks_markdown(
+        [tables.row({"run": "x", "sonar": "realistic", "progress": 5.0}, ds)], 2
+    )
     assert "| 2 (300) | 3 | 100 %" in text and "| 1 (210)" not in text  # checks 0 and 2
 
 
 def test_the_checks_printed_are_evenly_spaced_and_end_at_the_last():
-    assert RP.pick_checks(19, 10) == [0, 2, 4, 6, 8, 10, 12, 14, 16, 18]
-    assert RP.pick_checks(5, 10) == [0, 1, 2, 3, 4]
-    assert RP.pick_checks(101, 3) == [0, 50, 100]
-    assert RP.pick_checks(7, 1) == [6] and RP.pick_checks(7, 0) == []
+    assert RM.pick_checks(19, 10) == [0, 2, 4, 6, 8, 10, 12, 14, 16, 18]
+    assert RM.pick_checks(5, 10) == [0, 1, 2, 3, 4]
+    assert RM.pick_checks(101, 3) == [0, 50, 100]
+    assert RM.pick_checks(7, 1) == [6] and RM.pick_checks(7, 0) == []
 
 
 def test_the_command_line_refuses_a_negative_number_of_checks(tmp_path, capsys):
@@ -290,7 +293,7 @@ def test_an_unfinished_plain_run_is_one_condition(tmp_path):
     evals = [_ev([10, 20, 50], [0.25, 0.1, 0.3], [1.0, 1.0, 8.0])]
     save_arrays(d / "checkpoint", {"leaf_0000": np.zeros(1)}, {"chunk": 4, "evals": evals})
     (r,) = RP.interim(d)
-    assert RP.name(r) == "run: ideal, progress 20, rules" and r["seeds"] == 3
+    assert RM.name(r) == "run: ideal, progress 20, rules" and r["seeds"] == 3
     assert r["checks"][0]["meets"]["k"] == 2 and r["checks"][0]["useful"]["k"] == 1
 
 

@@ -2,7 +2,7 @@
 periodic checks, the comparisons with a reference and realistic vs idealized sonar
 (:func:`markdown`, of :func:`experiments.report.tables.record`'s rows), and the interim
 report of runs that have not finished (:func:`interim_markdown`, of
-:func:`experiments.report.interim.interim`'s rows). The tables themselves:
+:func:`experiments.report.unfinished.interim`'s rows). The tables themselves:
 :func:`experiments.avoidance.summary.markdown_table`."""
 
 from __future__ import annotations
@@ -93,7 +93,7 @@ def checks_markdown(rows: list[dict], at_most: int = 10) -> str:
 
 def interim_markdown(rows: list[dict], at_most: int = 10) -> str:
     """The trials done and up to ``at_most`` periodic checks per condition of
-    :func:`experiments.report.interim.interim`'s rows."""
+    :func:`experiments.report.unfinished.interim`'s rows."""
     body = [
         [
             name(r),

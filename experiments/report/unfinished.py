@@ -1,7 +1,7 @@
 """Runs and sweeps that have not finished (still running, or stopped to be resumed): their
 trials done and periodic checks so far, read from ``config.json`` and the checkpoints
 (``python -m experiments.report DIR --interim``; rendered by
-:func:`experiments.report.markdown.interim_markdown`)."""
+:func:`experiments.report.formatting.interim_markdown`)."""
 
 from __future__ import annotations
 
