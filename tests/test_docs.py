@@ -97,3 +97,32 @@ def test_the_design_document_keeps_its_numbered_sections():
         for m in re.finditer(r"design\.md §(\d+)", path.read_text(errors="replace")):
             cited.add(int(m.group(1)))
     assert cited and cited <= heads, f"cited {sorted(cited)}, sections {sorted(heads)}"
+
+
+def test_the_best_settings_numbers_are_its_stored_record():
+    """The best setting's table in docs/results.md and its two rows in the README's headline
+    table are generated from ``results/best128r/report.json`` (the stored output of
+    ``python -m experiments.report runs/best128r --json``): a number typed by hand, or a
+    record replaced without the docs, fails here."""
+    import json
+
+    from experiments.report import condition_card, pct
+
+    rec = json.loads((ROOT / "results" / "best128r" / "report.json").read_text())
+    (row,) = rec["conditions"]
+    card = condition_card(
+        row, "progress 20, γ 0.97, β_μ 1e-4; 128 fresh seeds × 10,000 trials", "realistic sonar"
+    )
+    assert card in (ROOT / "docs" / "results.md").read_text()
+    readme = (ROOT / "README.md").read_text()
+    best = (
+        f"| 128 | {pct(row['learned_at_end'])} | **{pct(row['useful_at_end'])}** | "
+        f"{row['speed'][1]:.2f} m/s, {row['collisions_per_100m'][1]:.1f} | [results][r-best] |"
+    )
+    w = row["wanderer"]
+    wanderer = f"| {w['speed'][1]:.2f} m/s, {w['collisions_per_100m'][1]:.1f} | [results][r-best] |"
+    assert best in readme and wanderer in readme
+    # the record names the run it came from
+    prov = json.loads((ROOT / "results" / "best128r" / "config.json").read_text())["provenance"]
+    assert prov["git_commit"][:7] in (ROOT / "docs" / "results.md").read_text()
+    assert row["seeds"] == 128 and row["trials"] == 10_000

@@ -21,7 +21,8 @@ Modules
     of improvement, Mann-Whitney, seeds needed for 80 % power), a condition against a
     reference (:func:`versus`) and the whole JSON record (:func:`record`).
 :mod:`~experiments.report.formatting`
-    The rendering: :func:`markdown` (the report), :func:`checks_markdown`,
+    The rendering: :func:`markdown` (the report), :func:`condition_card` (one condition as a
+    two-column table), :func:`checks_markdown`,
     :func:`interim_markdown`, and the cells' formats (:func:`pct`, :func:`name`,
     :func:`pick_checks`).
 :mod:`~experiments.report.unfinished`
@@ -44,6 +45,7 @@ from pathlib import Path
 
 from experiments.report.formatting import (
     checks_markdown,
+    condition_card,
     interim_markdown,
     markdown,
     pct,
@@ -70,6 +72,7 @@ __all__ = [
     "TRAPPED_RUN",
     "checks_markdown",
     "collision_cost",
+    "condition_card",
     "conditions",
     "effect",
     "interim",

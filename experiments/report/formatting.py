@@ -58,6 +58,58 @@ def pick_checks(n: int, at_most: int) -> list[int]:
     return sorted({int(i) for i in np.round(np.linspace(0, n - 1, min(n, at_most)))})
 
 
+def _quartiles(q, fmt="{:,.0f}") -> str:
+    return "—" if q is None else " / ".join(fmt.format(x) for x in q)
+
+
+def condition_card(row: dict, title: str, column: str = "value") -> str:
+    """One condition of :func:`experiments.report.tables.record` as a two-column Markdown
+    table (the headline tables of ``docs/results.md`` are these cards of the stored records):
+    useful and learned at the end, the lasting pass, the final evaluation's speed and
+    collisions beside the wanderer's, diverged and trapped seeds, units, the last 10 % of
+    training and the training collisions. ``title``, ``column``: the two headers."""
+    w, t = row["wanderer"], row["train_last10"]
+    first = row.get("collisions_to_first_check")
+    lines = [
+        ("**useful at the end** (≥ 0.2 m/s, ≤ 5 / 100 m)", f"**{pct(row['useful_at_end'])}**"),
+        (
+            "useful at the end *and* a lasting pass at the periodic checks",
+            pct(row["useful_and_lasting"]) if "useful_and_lasting" in row else "—",
+        ),
+        (
+            "learned at the end (the criterion, ≥ 0.1 m/s); with sampled actions",
+            f"{pct(row['learned_at_end'])}; {pct(row['learned_sampled'])}",
+        ),
+        (
+            "lasting pass; trials to it (quartiles)",
+            f"{pct(row['lasting'])}; {_quartiles(row.get('trials_to_lasting_check'))}"
+            if "lasting" in row
+            else "—",
+        ),
+        ("speed, test world, mean action (median [IQR])", f"{_med(row['speed'])} m/s"),
+        (
+            "collisions per 100 m, test world, mean action",
+            _med(row["collisions_per_100m"], "{:.1f}"),
+        ),
+        (
+            "the wanderer on the same episodes (median speed, collisions per 100 m)",
+            f"{w['speed'][1]:.2f} m/s, {w['collisions_per_100m'][1]:.1f}",
+        ),
+        ("diverged; trapped", f"{pct(row['diverged'])}; {pct(row['trapped'])}"),
+        ("units at the end (median [IQR])", _med(row["units"], "{:.0f}")),
+        (
+            "training, last 10 % of trials: speed, collisions per 100 m (medians)",
+            f"{t['speed'][1]:.2f} m/s, {t['collisions_per_100m'][1]:.1f}",
+        ),
+        (
+            "training collisions over the whole run (median [IQR]); until the first passing "
+            "check (seeds that passed one)",
+            f"{_med(row['collisions_total'], '{:,.0f}')}; {_med(first, '{:,.0f}')}",
+        ),
+    ]
+    return markdown_table([title, column], [[a, b] for a, b in lines])
+
+
 def checks_markdown(rows: list[dict], at_most: int = 10) -> str:
     """The periodic checks of each condition that made them, up to ``at_most`` per condition
     (:func:`pick_checks`); empty when none did."""
