@@ -14,11 +14,8 @@ packages) sit in ``tests/`` itself.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
 
 # the tiny run: the command line's options and the configuration keys it sets
 TINY_SIZE = {"seeds": 2, "trials": 6, "chunk_steps": 60, "eval_steps": 40}
@@ -37,12 +34,6 @@ def make_tiny_config(*sets: str, over: dict | None = None, **size):
 
     more = [f"{k}={json.dumps(v)}" for k, v in (over or {}).items()]
     return resolve_config(None, [*TINY_SETS, *sets, *more], **{**TINY_SIZE, **size})
-
-
-@pytest.fixture(scope="session")
-def root() -> Path:
-    """The repository's root."""
-    return ROOT
 
 
 @pytest.fixture(scope="session")

@@ -39,7 +39,8 @@ def test_the_readme_is_a_front_door():
 
 
 # a path outside the clone, or the design notes by their old name
-OUTSIDE = re.compile(r"\.\./shared|DESIGN §|DESIGN\.md")
+# (written with character classes, so that this file does not match its own pattern)
+OUTSIDE = re.compile(r"[.][.]/sha[r]ed|DESIG[N] §|DESIG[N][.]md")
 
 
 def test_nothing_cites_a_path_outside_the_repository():
