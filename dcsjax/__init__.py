@@ -40,7 +40,8 @@ from dcsjax.validation import ConfigError
 __version__ = "0.1.0"
 
 # [decision] submodules with heavier dependencies (scipy, xarray, matplotlib) load on first
-# attribute access, so `import dcsjax` stays light
+# attribute access, so `import dcsjax` stays light. reference_numpy (the loop-based NumPy
+# reference of the tests and benchmarks) is importable but not part of the public API
 _LAZY = ("plots", "reference_numpy", "results", "stats")
 
 
@@ -86,7 +87,6 @@ __all__ = [
     "prior_rule",
     "probes",
     "readout",
-    "reference_numpy",
     "results",
     "rules_to_network",
     "stack",

@@ -347,7 +347,7 @@ class LabmateGymnax(environment.Environment):
 
         Under ``vmap`` both branches of the auto-reset's ``lax.cond`` run for every env, so
         the orientation behaviour would be paid on every step; here it runs only for the envs
-        whose episode ended (:func:`sim.orient_where`, compacted passes). ``params``: shared
+        whose episode ended (:func:`sim.labmate.orient_where`, compacted passes). ``params``: shared
         (unbatched), batched on every leaf (:meth:`params_for_worlds`) or on some leaves; the
         in_axes are found by :meth:`params_axes`.
         """

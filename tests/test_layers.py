@@ -281,6 +281,17 @@ def test_the_public_api():
         assert name in dcsjax.__all__ and hasattr(dcsjax, name), name
     for name in ("train", "evaluate", "load", "load_agent", "resolve_config", "DEFAULTS"):
         assert name in A.__all__ and hasattr(A, name), name
+    # plumbing stays importable from its module but is not part of the public API
+    import sim
+
+    for pkg, name in (
+        (dcsjax, "reference_numpy"),
+        (sim, "orient_where"),
+        (A, "build_params"),
+        (A, "get_program"),
+        (A, "run_keys"),
+    ):
+        assert name not in pkg.__all__, (pkg.__name__, name)
 
 
 def _site_packages(env: Path) -> Path:

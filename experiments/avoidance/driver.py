@@ -209,7 +209,11 @@ def _check(prog, carry, params, skeys, cfg: dict, index: int):
     )
     if stop.any():
         frozen = carry["frozen"] | jnp.asarray(check["meets"] & stop)
-        carry = {**carry, "frozen": jax.device_put(frozen, carry["frozen"].sharding)}
+        if prog.st.n_devices > 1:  # keep the carry's layout over the devices
+            frozen = jax.device_put(frozen, carry["frozen"].sharding)
+        # [decision] on one device the flag stays uncommitted like the rest of the carry: a
+        # committed argument is another jit cache entry, so the chunk would compile again
+        carry = {**carry, "frozen": frozen}
     return carry, check
 
 

@@ -77,6 +77,10 @@ def test_early_stop_freezes_each_seed_at_its_first_passing_check():
         assert np.all(units[first[s] :] == units[first[s]])  # no growth once stopped
     checks = json.loads(ds.attrs["summary"])["checks"]
     assert checks["fraction_stopped_early"] == 1.0 and checks["fraction_lasting"] == 1.0
+    # freezing a seed changes a value of the carry, not its placement: each chunk function
+    # compiled once (a committed `frozen` flag was another cache entry, a second compile)
+    prog = get_program(static_of(json.loads(ds.attrs["config"])))
+    assert prog.compiled_chunks and all(f._cache_size() == 1 for f in prog.compiled_chunks)
 
 
 def test_first_and_lasting_checks_against_a_hand_computation():
