@@ -1,6 +1,6 @@
 """A pure-JAX TRC Labmate simulator with cone sonars (paper §4.1-4.2); see docs/simulator.md."""
 
-from . import reward
+from . import behaviour, family, reward
 from .labmate import (
     LabmateEnv,
     SimState,
@@ -39,8 +39,10 @@ __all__ = [
     "SimState",
     "World",
     "arc_step",
+    "behaviour",
     "clearance",
     "drive",
+    "family",
     "fit_world",
     "free_poses",
     "from_potentials",

@@ -412,7 +412,7 @@ def random_world(
     for _ in range(max_tries):
         p = rng.uniform([0, 0], [width, height])
         if np.min(np_point_segment_distance(p, segs[:, 0], segs[:, 1])) >= MIN_START_CLEARANCE:
-            inside = any(_inside(p, poly) for poly in placed)
+            inside = any(point_in_polygon(p, poly) for poly in placed)
             if not inside:
                 start = (p[0], p[1], rng.uniform(-np.pi, np.pi))
                 return make_world(
@@ -421,7 +421,7 @@ def random_world(
     raise ConfigError(f"random_world(seed={seed}): found no free start pose")
 
 
-def _inside(p, poly) -> bool:
+def point_in_polygon(p, poly) -> bool:
     """Even-odd point-in-polygon test."""
     x, y = p
     inside = False

@@ -144,7 +144,7 @@ AVOIDANCE_LAYERS = (
     ("setup", ("setup",)),
     ("driver", ("driver", "summary")),
     ("results", ("datasets", "figures", "outdir")),
-    ("api/cli", ("api", "cli", "__main__", "")),
+    ("api/cli", ("api", "cli", "rooms", "__main__", "")),
 )
 
 

@@ -55,7 +55,7 @@ def poses_of(cfg: dict, k: int | None = None, worlds: tuple | None = None) -> di
     }
 
 
-def _per_run(prog, tree, n: int):
+def per_run_params(prog, tree, n: int):
     """Every leaf of ``tree`` (the agent's traced parameters) with a leading run axis of ``n``:
     the leaves every run shares (:meth:`Program.map_runs`) are broadcast."""
     return prog.map_runs(
@@ -89,7 +89,7 @@ def run_final_evaluation(prog, agents, params, skeys, cfg: dict) -> dict:
     n_steps = cfg["run"]["eval_steps"]
     poses = poses_of(cfg)
     n = skeys.shape[0]
-    agent_p = _per_run(prog, params["agent"], n)
+    agent_p = per_run_params(prog, params["agent"], n)
     worlds = dict(
         zip(("sim_train", "sim_test"), same_slots(params["sim_train"], params["sim_test"]))
     )
@@ -115,7 +115,7 @@ def run_check(prog, agents, params, skeys, cfg: dict, index: int) -> dict:
     tot = prog.run_episodes(
         policy,
         agents,
-        _per_run(prog, params["agent"], n),
+        per_run_params(prog, params["agent"], n),
         params[world],
         poses_of(cfg, k)[world],
         keys,

@@ -89,6 +89,12 @@ def by_sharing(tree, shared, f_run, f_shared, prefix: str = ""):
     )
 
 
+def _walls_corner(world):
+    """The lower-left corner ``(x, y)`` of a world's valid wall segments."""
+    pts = jnp.where(world.valid[:, None, None], world.walls, jnp.inf)
+    return jnp.min(pts, axis=(0, 1))
+
+
 @functools.lru_cache(maxsize=8)
 def get_program(st: Static) -> Program:
     """One :class:`Program` (and so one compilation) per static configuration."""
@@ -336,7 +342,16 @@ class Program:
     POLICIES = ("mean", "sample", "wanderer")
 
     def episodes(
-        self, agents, p_agent, p_sim, poses, keys, which, n_steps: int, sim_key: str = "sim_test"
+        self,
+        agents,
+        p_agent,
+        p_sim,
+        poses,
+        keys,
+        which,
+        n_steps: int,
+        sim_key: str = "sim_test",
+        behaviour: bool = False,
     ):
         """Frozen-policy episodes: for run ``r`` and start pose ``k``, ``n_steps`` controller
         steps from ``poses[k]`` in ``p_sim``'s world; a trial that ends (collision or time-out)
@@ -349,8 +364,11 @@ class Program:
         (:func:`streams.episode_keys`: the reset draws from :func:`streams.reset_key`, step
         ``t`` from ``streams.step_keys(streams.step_base(key), t)``). Returns totals
         ``{distance, collisions, steps}`` of shape ``[R, K]`` (``steps``: the driving
-        iterations, those that did not orient). Unjitted; see
-        :meth:`run_episodes`."""
+        iterations, those that did not orient). With ``behaviour`` (static) also each
+        episode's ``coverage`` (cells), ``gyration`` (m) and ``turning_s`` (s) of
+        :mod:`sim.behaviour` over its driving iterations, on a grid whose corner is the lower
+        left of the world's walls; without it the program is the one before these measures
+        existed. Unjitted; see :meth:`run_episodes`."""
         from sim.render import wander_policy
 
         r, k = keys.shape[:2]
@@ -387,16 +405,26 @@ class Program:
             # the previous iteration is followed by the orientation behaviour now
             states, info = env.advance(kt[:, 1], kt[:, 2], states, u, p_flat, params_axis=p_ax)
             drove = ~info["pending"]  # only driving iterations count (distance, time)
-            tot = {
+            new = {
                 "distance": tot["distance"] + jnp.where(drove, info["distance"], 0.0),
                 "collisions": tot["collisions"] + (info["collision"] & drove).astype(jnp.float32),
                 "steps": tot["steps"] + drove.astype(jnp.float32),
             }
-            return (states, tot), None
+            if behaviour:
+                new["behaviour"] = jax.vmap(sim.behaviour.update)(
+                    tot["behaviour"], states.pose, info["vel"], drove, origin
+                )
+            return (states, new), None
 
         z = jnp.zeros((b,), jnp.float32)
         tot0 = {"distance": z, "collisions": z, "steps": z}
+        if behaviour:
+            tot0["behaviour"] = jax.vmap(lambda _: sim.behaviour.init())(z)
+            origin = jax.vmap(lambda _, p: _walls_corner(p.world), in_axes=(0, p_ax))(z, p_flat)
         (_, tot), _ = jax.lax.scan(body, (states, tot0), jnp.arange(n_steps))
+        if behaviour:
+            dt = jnp.broadcast_to(jax.vmap(lambda _, p: p.dt, in_axes=(0, p_ax))(z, p_flat), (b,))
+            tot.update(sim.behaviour.summary(tot.pop("behaviour"), dt))
         return jax.tree.map(lambda x: x.reshape(r, k), tot)
 
     def run_episodes(
@@ -409,15 +437,18 @@ class Program:
         keys,
         n_steps: int,
         sim_key: str = "sim_test",
+        behaviour: bool = False,
     ):
         """:meth:`episodes` jitted (and sharded over the run axis) for ``policy`` in
         :data:`POLICIES`: one compilation serves every policy, and every world whose walls
         have the same number of slots and whose parameters have the same run axes. Host
         arrays ``[R, K]``."""
         per_run = self.map_runs(p_sim, at(sim_key), lambda _: True, lambda _: False)
-        fkey = ("episodes", n_steps, tuple(jax.tree.leaves(per_run)))
+        fkey = ("episodes", n_steps, tuple(jax.tree.leaves(per_run)), behaviour)
         if fkey not in self._chunks:
-            f = functools.partial(self.episodes, n_steps=n_steps, sim_key=sim_key)
+            f = functools.partial(
+                self.episodes, n_steps=n_steps, sim_key=sim_key, behaviour=behaviour
+            )
             # (agents, p_agent, p_sim, poses, keys, which): the poses and the policy are shared
             self._chunks[fkey] = jax.jit(
                 self._sharded(f, n_args=3, shared=(3, 5), prefix=at(sim_key))

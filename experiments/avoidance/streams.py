@@ -20,6 +20,9 @@ stream                  index  what draws from it
 ``reeval``              6      fresh evaluations of trained controllers: ``evaluate()``
                                episode ``(0, 0)``; the study of evaluation noise
                                (``experiments.bench.eval_variance``) episodes ``(1, e)``
+``rooms``               7      evaluations in other rooms (the held-out set,
+                               :func:`~experiments.avoidance.rooms.evaluate_rooms`): room
+                               ``m`` of the list, episode ``e``: episode ``(m, e)``
 ======================  =====  ==========================================================
 
 An **episode** key (:func:`episode_keys`) splits once more: its reset draws from
@@ -57,6 +60,7 @@ RUN_STREAMS = {
     "final": 4,
     "trajectory": 5,
     "reeval": 6,
+    "rooms": 7,
 }
 SEEDS = {
     "pretrain": 0,

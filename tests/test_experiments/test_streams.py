@@ -73,6 +73,9 @@ def other_streams(runs) -> dict[str, set]:
         np.stack([S.episode_keys(S.stream(runs, "trajectory"), i, 1) for i in range(2)])
     )
     fam["reeval"] = episode_family(S.episode_keys(S.stream(runs, "reeval"), 0, 4), 60)
+    fam["rooms"] = episode_family(
+        np.stack([S.episode_keys(S.stream(runs, "rooms"), m, 8) for m in range(8)]), 60
+    )
     return fam
 
 

@@ -1,0 +1,194 @@
+"""Trained controllers in rooms they never saw: the held-out set of :mod:`sim.family`.
+
+    from experiments.avoidance.rooms import evaluate_rooms, rooms_summary
+    ds = evaluate_rooms("runs/best128r", gap=1.1)      # seed x room, and the wanderer
+    rooms_summary(ds)                                  # per least gap
+
+Every seed's controller drives with the mean action (the headline condition), ``episodes``
+episodes of ``steps`` steps in each room, from the room's ``free_poses(world, K,
+seed=evaluation.pose_seed)``; the hand-coded wanderer drives the same episodes (the same start
+poses and keys). Episode ``e`` of room ``m`` (its place in the list) draws from the run's
+``rooms`` stream, episode ``(m, e)``. All rooms share one compiled program (their walls are
+padded to the same slots). Per seed, room and episode: distance, collisions, driving steps and
+the behaviour of :mod:`sim.behaviour` (coverage, radius of gyration, time turning on the spot).
+
+**Useful in a room** ([decision]): the learned criterion on the room's pooled episodes (speed
+≥ ``criterion.speed``, collisions per 100 m ≤ ``criterion.collisions_per_100m``) **and**
+coverage ≥ ``coverage_ratio`` (0.5) times the wanderer's on the same episodes, so a robot that
+circles in open space cannot pass.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+import sim
+from dcsjax.validation import ConfigError, check_int, check_real
+from experiments.avoidance import streams
+from experiments.avoidance.datasets import load_agents
+from experiments.avoidance.evaluation import per_run_params, pooled
+
+TOTALS = ("distance", "collisions", "steps", "coverage", "gyration", "turning_s")
+COVERAGE_RATIO = 0.5  # [decision] useful needs coverage >= this x the wanderer's
+
+
+def evaluate_rooms(
+    source,
+    rooms: list[dict] | None = None,
+    *,
+    gap: float | None = None,
+    episodes: int = 8,
+    steps: int | None = None,
+    coverage_ratio: float = COVERAGE_RATIO,
+    log=print,
+):
+    """An :class:`xarray.Dataset` over ``seed``, ``room`` (and ``episode``) of the controllers
+    of the run directory ``source`` in ``rooms`` (default: the held-out set at least gap
+    ``gap``, or all of it), with the wanderer on the same episodes (variables ``wanderer_*``)
+    and whether each seed is ``useful`` in each room (see the module)."""
+    import xarray as xr
+
+    from experiments.avoidance.setup import resolve
+
+    check_int("evaluate_rooms: episodes", episodes, lo=1, hi=10_000)
+    check_real("evaluate_rooms: coverage_ratio", coverage_ratio, lo=0.0, hi=10.0)
+    rooms = sim.family.heldout_rooms(gap) if rooms is None else list(rooms)
+    if not rooms:
+        raise ConfigError("evaluate_rooms: no rooms")
+    cfg, agents = load_agents(source)
+    n_steps = check_int(
+        "evaluate_rooms: steps", cfg["run"]["eval_steps"] if steps is None else steps, lo=1
+    )
+    n = int(np.asarray(agents.step).shape[0])
+    s = resolve(cfg, n_devices=1, n_seeds=n, eval_steps=n_steps)
+    prog, params = s.program, s.params
+    agent_p = per_run_params(prog, params["agent"], n)
+    base = params["sim_test"]  # the run's sonar and robot; the room's walls replace the world
+    slots = sim.worlds.DEFAULT_MAX_SEGMENTS  # every room in the same slots: one program
+    keys_all = streams.stream(s.run_keys, "rooms")
+    out = {f"{who}{v}": [] for who in ("", "wanderer_") for v in TOTALS}
+    t0 = time.perf_counter()
+    for m, room in enumerate(rooms):
+        world = sim.family.room_world(room, max_segments=slots)
+        p = base.replace(world=world)
+        poses = sim.free_poses(world, episodes, seed=cfg["evaluation"]["pose_seed"])
+        keys = streams.episode_keys(keys_all, m, episodes)
+        for who, policy in (("", "mean"), ("wanderer_", "wanderer")):
+            tot = prog.run_episodes(
+                policy, agents, agent_p, p, poses, keys, n_steps, "sim_test", behaviour=True
+            )
+            for v in TOTALS:
+                out[f"{who}{v}"].append(np.asarray(tot[v]))
+        if log and ((m + 1) % 10 == 0 or m + 1 == len(rooms)):
+            log(f"rooms: {m + 1}/{len(rooms)} ({time.perf_counter() - t0:.0f} s)")
+    arrays = {k: np.stack(v, axis=1) for k, v in out.items()}  # [seed, room, episode]
+    dt = float(np.asarray(base.dt))
+    data = {k: (("seed", "room", "episode"), v) for k, v in arrays.items()}
+    for who in ("", "wanderer_"):
+        tot = {v: arrays[f"{who}{v}"] for v in ("distance", "collisions", "steps")}
+        speed, c100 = pooled(tot, dt)
+        data[f"{who}speed"] = (("seed", "room"), speed)
+        data[f"{who}collisions_per_100m"] = (("seed", "room"), c100)
+        data[f"{who}mean_coverage"] = (("seed", "room"), arrays[f"{who}coverage"].mean(-1))
+    crit = cfg["criterion"]
+    useful = (
+        (data["speed"][1] >= crit["speed"])
+        & (data["collisions_per_100m"][1] <= crit["collisions_per_100m"])
+        & (data["mean_coverage"][1] >= coverage_ratio * data["wanderer_mean_coverage"][1])
+    )
+    data["useful"] = (("seed", "room"), useful)
+    return xr.Dataset(
+        data,
+        coords={
+            "seed": np.arange(n),
+            "room": [r.get("name", str(i)) for i, r in enumerate(rooms)],
+            "min_gap": ("room", [float(r.get("min_gap", np.nan)) for r in rooms]),
+            "difficulty": (
+                "room",
+                [float(r.get("wanderer_collisions_per_100m", np.nan)) for r in rooms],
+            ),
+        },
+        attrs={
+            "source": str(source),
+            "episodes": episodes,
+            "steps": n_steps,
+            "coverage_ratio": coverage_ratio,
+            "seconds": round(time.perf_counter() - t0, 1),
+            "config": json.dumps(cfg),
+        },
+    )
+
+
+def rooms_summary(ds, share: float = 0.9) -> list[dict]:
+    """Per least gap: the fraction of seed-room pairs useful, the fraction of seeds useful in
+    at least ``share`` of the rooms, and medians over rooms of the learned controllers' and
+    the wanderer's collisions per 100 m, speed and coverage."""
+    rows = []
+    for g in sorted(set(np.asarray(ds.min_gap).tolist())):
+        d = ds.where(ds.min_gap == g, drop=True)
+        useful = np.asarray(d.useful, bool)
+        per_seed = useful.mean(1)
+
+        def med(v, d=d):
+            return float(np.nanmedian(np.asarray(d[v])))
+
+        rows.append(
+            {
+                "min_gap": g,
+                "rooms": int(d.sizes["room"]),
+                "seeds": int(d.sizes["seed"]),
+                "pairs_useful": float(useful.mean()),
+                f"seeds_useful_in_{round(100 * share)}pct_of_rooms": float(
+                    (per_seed >= share).mean()
+                ),
+                "collisions_per_100m": med("collisions_per_100m"),
+                "wanderer_collisions_per_100m": med("wanderer_collisions_per_100m"),
+                "speed": med("speed"),
+                "wanderer_speed": med("wanderer_speed"),
+                "coverage": med("mean_coverage"),
+                "wanderer_coverage": med("wanderer_mean_coverage"),
+            }
+        )
+    return rows
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.avoidance.rooms",
+        description="Trained controllers in the held-out rooms of sim.family.",
+    )
+    ap.add_argument("run", help="a finished run directory")
+    ap.add_argument("--gap", type=float, action="append", help="least gap(s); default all")
+    ap.add_argument("--rooms", type=int, default=None, help="first N rooms per gap")
+    ap.add_argument("--episodes", type=int, default=8)
+    ap.add_argument("--steps", type=int, default=None, help="default run.eval_steps")
+    ap.add_argument("--json", default=None, help="write the summary here")
+    a = ap.parse_args(argv)
+    try:
+        gaps = a.gap or list(sim.family.HELDOUT_GAPS)
+        rooms = []
+        for g in gaps:
+            level = sim.family.heldout_rooms(g)
+            rooms += level[: a.rooms] if a.rooms else level
+        ds = evaluate_rooms(a.run, rooms, episodes=a.episodes, steps=a.steps)
+    except ConfigError as e:
+        print(f"error: {e}")
+        return 2
+    rows = rooms_summary(ds)
+    for r in rows:
+        print(json.dumps(r))
+    if a.json:
+        rec = {"summary": rows, **{k: ds.attrs[k] for k in ("source", "episodes", "steps")}}
+        rec["seconds"] = ds.attrs["seconds"]
+        Path(a.json).write_text(json.dumps(rec, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

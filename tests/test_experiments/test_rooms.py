@@ -1,0 +1,87 @@
+"""Trained controllers in other rooms (experiments.avoidance.rooms): the behaviour measures do
+not change the totals they ride along with, the wanderer drives the same episodes, and
+"useful" is the criterion and the coverage rule computed from the stored episodes."""
+
+import numpy as np
+import pytest
+
+import sim
+from dcsjax.validation import ConfigError
+from experiments import avoidance as A
+from experiments.avoidance import streams
+from experiments.avoidance.evaluation import per_run_params, pooled
+from experiments.avoidance.rooms import evaluate_rooms, rooms_summary
+
+FAMILY = sim.family.Family(min_gap=1.3, obstacles=(2, 3), name="test-rooms")
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory, tiny_config):
+    out = tmp_path_factory.mktemp("rooms") / "run"
+    A.train(tiny_config("evaluation.episodes=2"), out, plots=False, log=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def rooms():
+    return [
+        {**sim.family.sample_room(FAMILY, s), "min_gap": g, "wanderer_collisions_per_100m": 1.0}
+        for s, g in ((0, 1.3), (1, 1.3), (2, 2.0))
+    ]
+
+
+@pytest.fixture(scope="module")
+def ds(run_dir, rooms):
+    return evaluate_rooms(run_dir, rooms, episodes=3, steps=50, log=None)
+
+
+def test_behaviour_rides_along_without_changing_the_totals(tiny_setup):
+    s = tiny_setup()
+    carry = s.program.init(s.run_keys, s.params)
+    agent_p = per_run_params(s.program, s.params["agent"], s.n_real)
+    poses = sim.free_poses(s.worlds["test"], 3, seed=0)
+    keys = streams.episode_keys(streams.stream(s.run_keys, "rooms"), 0, 3)
+    args = (carry["agent"], agent_p, s.params["sim_test"], poses, keys, 40, "sim_test")
+    for policy in ("mean", "wanderer"):
+        plain = s.program.run_episodes(policy, *args)
+        with_b = s.program.run_episodes(policy, *args, behaviour=True)
+        for v in ("distance", "collisions", "steps"):
+            np.testing.assert_array_equal(plain[v], with_b[v])
+        assert set(with_b) - set(plain) == {"coverage", "gyration", "turning_s"}
+        assert (with_b["coverage"] >= 1).all() and (with_b["gyration"] >= 0).all()
+
+
+def test_the_dataset_is_seed_by_room_and_useful_is_its_rule(ds, rooms):
+    assert dict(ds.sizes) == {"seed": 2, "room": 3, "episode": 3}
+    assert ds.min_gap.values.tolist() == [1.3, 1.3, 2.0]
+    tot = {v: ds[v].values for v in ("distance", "collisions", "steps")}
+    speed, c100 = pooled(tot, 0.1)
+    np.testing.assert_allclose(ds.speed.values, speed)
+    crit = ds.attrs["coverage_ratio"]
+    cfg = __import__("json").loads(ds.attrs["config"])["criterion"]
+    want = (
+        (speed >= cfg["speed"])
+        & (c100 <= cfg["collisions_per_100m"])
+        & (ds.coverage.values.mean(-1) >= crit * ds.wanderer_coverage.values.mean(-1))
+    )
+    np.testing.assert_array_equal(ds.useful.values, want)
+    # every seed's wanderer drives its own episodes of the room (its own keys), and the
+    # controllers are not the wanderer
+    assert not np.array_equal(ds.distance.values, ds.wanderer_distance.values)
+
+
+def test_the_summary_counts_per_gap(ds):
+    rows = rooms_summary(ds)
+    assert [r["min_gap"] for r in rows] == [1.3, 2.0] and [r["rooms"] for r in rows] == [2, 1]
+    u = ds.useful.values
+    assert rows[0]["pairs_useful"] == pytest.approx(u[:, :2].mean())
+    assert rows[0]["seeds_useful_in_90pct_of_rooms"] == pytest.approx(
+        (u[:, :2].mean(1) >= 0.9).mean()
+    )
+
+
+def test_bad_arguments_are_refused(run_dir, rooms):
+    with pytest.raises(ConfigError, match="episodes"):
+        evaluate_rooms(run_dir, rooms, episodes=0)
+    with pytest.raises(ConfigError, match="no rooms"):
+        evaluate_rooms(run_dir, [])
