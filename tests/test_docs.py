@@ -127,3 +127,14 @@ def test_the_best_settings_numbers_are_its_stored_record():
     prov = json.loads((ROOT / "results" / "best128r" / "config.json").read_text())["provenance"]
     assert prov["git_commit"][:7] in (ROOT / "docs" / "results.md").read_text()
     assert row["seeds"] == 128 and row["trials"] == 10_000
+
+
+def test_the_heldout_preview_numbers_are_its_stored_record():
+    """The held-out table of docs/results.md is ``summary_table`` of the stored record."""
+    import json
+
+    from experiments.avoidance.rooms import summary_table
+
+    rec = json.loads((ROOT / "results" / "heldout-v1-preview" / "summary.json").read_text())
+    assert summary_table(rec["summary"]) in (ROOT / "docs" / "results.md").read_text()
+    assert [r["rooms"] for r in rec["summary"]] == [10] * 4 and rec["heldout"] == "heldout-v1"

@@ -21,6 +21,7 @@ circles in open space cannot pass.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -47,7 +48,8 @@ def evaluate_rooms(
     log=print,
 ):
     """An :class:`xarray.Dataset` over ``seed``, ``room`` (and ``episode``) of the controllers
-    of the run directory ``source`` in ``rooms`` (default: the held-out set at least gap
+    of the run directory ``source`` (or a pair ``(config, agents)``, the agents with a leading
+    seed axis) in ``rooms`` (default: the held-out set at least gap
     ``gap``, or all of it), with the wanderer on the same episodes (variables ``wanderer_*``)
     and whether each seed is ``useful`` in each room (see the module)."""
     import xarray as xr
@@ -59,7 +61,7 @@ def evaluate_rooms(
     rooms = sim.family.heldout_rooms(gap) if rooms is None else list(rooms)
     if not rooms:
         raise ConfigError("evaluate_rooms: no rooms")
-    cfg, agents = load_agents(source)
+    cfg, agents = source if isinstance(source, tuple) else load_agents(source)
     n_steps = check_int(
         "evaluate_rooms: steps", cfg["run"]["eval_steps"] if steps is None else steps, lo=1
     )
@@ -184,11 +186,35 @@ def main(argv=None) -> int:
     for r in rows:
         print(json.dumps(r))
     if a.json:
+        from experiments.avoidance.summary import provenance
+
         rec = {"summary": rows, **{k: ds.attrs[k] for k in ("source", "episodes", "steps")}}
+        rec["rooms_per_gap"] = a.rooms or sim.family.HELDOUT_ROOMS
+        rec["heldout"] = sim.family.HELDOUT_VERSION
         rec["seconds"] = ds.attrs["seconds"]
+        rec["provenance"] = provenance(
+            sys.argv[1:] if argv is None else list(argv), "python -m experiments.avoidance.rooms"
+        )
         Path(a.json).write_text(json.dumps(rec, indent=1) + "\n")
     return 0
 
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def summary_table(rows: list[dict]) -> str:
+    """A Markdown table of :func:`rooms_summary` rows (what the docs print)."""
+    head = (
+        "| least gap | rooms | seeds useful in ≥ 90 % of rooms | seed-room pairs useful "
+        "| collisions / 100 m (median seed-room pair): learned / wanderer | speed (m/s): learned / "
+        "wanderer | coverage (cells): learned / wanderer |\n|---|---|---|---|---|---|---|\n"
+    )
+    lines = [
+        f"| {r['min_gap']:g} m | {r['rooms']} | {100 * r['seeds_useful_in_90pct_of_rooms']:.0f} % "
+        f"| {100 * r['pairs_useful']:.0f} % | {r['collisions_per_100m']:.1f} / "
+        f"{r['wanderer_collisions_per_100m']:.1f} | {r['speed']:.2f} / {r['wanderer_speed']:.2f} "
+        f"| {r['coverage']:.0f} / {r['wanderer_coverage']:.0f} |"
+        for r in rows
+    ]
+    return head + "\n".join(lines) + "\n"

@@ -2,12 +2,12 @@
 not change the totals they ride along with, the wanderer drives the same episodes, and
 "useful" is the criterion and the coverage rule computed from the stored episodes."""
 
+import jax
 import numpy as np
 import pytest
 
 import sim
 from dcsjax.validation import ConfigError
-from experiments import avoidance as A
 from experiments.avoidance import streams
 from experiments.avoidance.evaluation import per_run_params, pooled
 from experiments.avoidance.rooms import evaluate_rooms, rooms_summary
@@ -16,10 +16,10 @@ FAMILY = sim.family.Family(min_gap=1.3, obstacles=(2, 3), name="test-rooms")
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory, tiny_config):
-    out = tmp_path_factory.mktemp("rooms") / "run"
-    A.train(tiny_config("evaluation.episodes=2"), out, plots=False, log=False)
-    return out
+def run_dir(tiny_setup):
+    """The tiny run's starting controllers (eq. 16's rule) with their configuration."""
+    s = tiny_setup()
+    return s.config, jax.device_get(s.program.init(s.run_keys, s.params))["agent"]
 
 
 @pytest.fixture(scope="module")
