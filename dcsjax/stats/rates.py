@@ -1,5 +1,6 @@
 """Binomial rates (fraction learned, fraction diverged): :func:`rate`, with the Wilson
-(:func:`wilson_interval`) or Clopper--Pearson (:func:`clopper_pearson_interval`) interval."""
+(:func:`wilson_interval`) or Clopper--Pearson (:func:`clopper_pearson_interval`) interval, and
+the difference of two independent rates with Newcombe's interval (:func:`newcombe_interval`)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from scipy import stats as _st
 from dcsjax.stats.base import NAN_POLICIES, Estimate, as_array, check_confidence, nan_check, need
 from dcsjax.validation import ConfigError, check_choice, check_int, check_real
 
-__all__ = ["clopper_pearson_interval", "rate", "wilson_interval"]
+__all__ = ["clopper_pearson_interval", "newcombe_interval", "rate", "wilson_interval"]
 
 
 _RATE_METHODS = ("wilson", "clopper-pearson")
@@ -40,6 +41,25 @@ def wilson_interval(successes, n, confidence: float = 0.95) -> tuple[float, floa
     center = (p + z**2 / (2 * n)) / den
     half = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / den
     return max(0.0, center - half), min(1.0, center + half)
+
+
+def newcombe_interval(k1, n1, k2, n2, confidence: float = 0.95) -> tuple[float, float, float]:
+    """The difference ``k1/n1 - k2/n2`` of two independent binomial rates and its interval by
+    Newcombe's hybrid score method (Newcombe 1998, "Interval estimation for the difference
+    between independent proportions", method 10), built from each rate's Wilson interval
+    ``(l_i, u_i)``: ``d - sqrt((p1 - l1)^2 + (u2 - p2)^2)`` to
+    ``d + sqrt((u1 - p1)^2 + (p2 - l2)^2)``. Returns ``(difference, low, high)``. Unlike the
+    Wald interval it stays inside [-1, 1] and keeps its coverage near 0 and 1, e.g. for the
+    fractions of seeds useful in two settings."""
+    k1, n1 = _counts(k1, n1, "k1")
+    k2, n2 = _counts(k2, n2, "k2")
+    p1, p2 = k1 / n1, k2 / n2
+    l1, u1 = wilson_interval(k1, n1, confidence)
+    l2, u2 = wilson_interval(k2, n2, confidence)
+    d = p1 - p2
+    low = d - np.sqrt((p1 - l1) ** 2 + (u2 - p2) ** 2)
+    high = d + np.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2)
+    return float(d), float(low), float(high)
 
 
 def clopper_pearson_interval(k, n, confidence: float = 0.95) -> tuple[float, float]:

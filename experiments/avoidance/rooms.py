@@ -158,6 +158,54 @@ def rooms_summary(ds, share: float = 0.9) -> list[dict]:
     return rows
 
 
+def write_room_plots(source, rooms: list[dict], out, *, seed: int = 0, steps: int = 600) -> Path:
+    """Trajectories of seed ``seed``'s trained controller (mean action, learning frozen) and of
+    the wanderer, ``steps`` steps from each room's start, one panel per room (at most four),
+    written to ``out`` (a PNG path). Collisions are red crosses. The controller drives through
+    the training program's step (:meth:`Program.trajectory`), the wanderer through
+    :func:`sim.render.simulate`; both start from the room's start pose with the episode key
+    ``(m, 0)`` of the seed's ``rooms`` stream."""
+    import jax
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from experiments.avoidance.setup import resolve
+    from sim import render
+
+    cfg, agents = source if isinstance(source, tuple) else load_agents(source)
+    n = int(np.asarray(agents.step).shape[0])
+    check_int("write_room_plots: seed", seed, lo=0, hi=n - 1)
+    rooms = list(rooms)[:4]
+    if not rooms:
+        raise ConfigError("write_room_plots: no rooms")
+    s = resolve(cfg, n_devices=1, n_seeds=n)
+    agent = jax.tree.map(lambda x: np.asarray(x)[seed], agents)
+    agent = agent.replace(prev_valid=np.zeros((), bool))
+    keys = streams.stream(s.run_keys[seed : seed + 1], "rooms")
+    fig, axes = plt.subplots(1, len(rooms), figsize=(4.2 * len(rooms), 4.6), layout="constrained")
+    for m, (ax, room) in enumerate(zip(np.atleast_1d(axes), rooms)):
+        world = sim.family.room_world(room)
+        params = dict(s.params, sim_test=s.params["sim_test"].replace(world=world))
+        key = streams.episode_keys(keys, m, 1)[0, 0]
+        p_l, c_l = s.program.trajectory(agent, params, "sim_test", key, steps, False)
+        p_w, c_w = render.simulate(s.program.env, params["sim_test"], key, steps)[:2]
+        render.plot_world(ax, world)
+        render.plot_trajectory(ax, p_w, c_w, color="0.6")
+        render.plot_trajectory(ax, p_l, c_l, color="tab:green")
+        ax.plot([], [], color="tab:green", label=f"seed {seed}, learned ({int(c_l.sum())} coll.)")
+        ax.plot([], [], color="0.6", label=f"wanderer ({int(np.asarray(c_w).sum())} coll.)")
+        ax.set_title(f"{room.get('name', m)} (gap {room.get('min_gap', float('nan')):g} m)")
+        ax.legend(fontsize=7, loc="upper right")
+    fig.suptitle(f"{steps * float(np.asarray(s.params['sim_test'].dt)):.0f} s from the start")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
 def main(argv=None) -> int:
     import argparse
 
@@ -171,8 +219,16 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=8)
     ap.add_argument("--steps", type=int, default=None, help="default run.eval_steps")
     ap.add_argument("--json", default=None, help="write the summary here")
+    ap.add_argument(
+        "--plot", default=None, help="a PNG of seed 0 and the wanderer in one room per gap"
+    )
     a = ap.parse_args(argv)
     try:
+        if a.plot:
+            gaps = a.gap or list(sim.family.HELDOUT_GAPS)
+            shown = [sim.family.heldout_rooms(g)[0] for g in gaps]
+            print(f"wrote {write_room_plots(a.run, shown, a.plot)}")
+            return 0
         gaps = a.gap or list(sim.family.HELDOUT_GAPS)
         rooms = []
         for g in gaps:

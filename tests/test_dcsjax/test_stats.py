@@ -594,3 +594,29 @@ def test_error_messages_name_argument_and_range():
     assert re.fullmatch(
         r"confidence = 95\.0 is out of range: must be \(0\.0, 1\.0\)", str(err.value)
     )
+
+
+@pytest.mark.parametrize(
+    "k1, n1, k2, n2, low, high",
+    [  # Newcombe (1998), Statistics in Medicine 17:873-890, Table II, method 10
+        (56, 70, 48, 80, 0.0524, 0.3339),
+        (9, 10, 3, 10, 0.1705, 0.8090),
+        (6, 7, 2, 7, 0.0582, 0.8062),
+        (5, 56, 0, 29, -0.0381, 0.1926),
+        (0, 10, 0, 20, -0.1611, 0.2775),
+        (10, 10, 0, 20, 0.6791, 1.0000),
+    ],
+)
+def test_newcombe_interval_matches_the_published_table(k1, n1, k2, n2, low, high):
+    from dcsjax.stats import newcombe_interval
+
+    d, lo, hi = newcombe_interval(k1, n1, k2, n2)
+    assert d == pytest.approx(k1 / n1 - k2 / n2)
+    assert lo == pytest.approx(low, abs=5e-5) and hi == pytest.approx(high, abs=5e-5)
+
+
+def test_newcombe_interval_refuses_bad_counts():
+    from dcsjax.stats import newcombe_interval
+
+    with pytest.raises(ConfigError, match="k2"):
+        newcombe_interval(3, 10, 11, 10)

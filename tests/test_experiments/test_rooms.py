@@ -85,3 +85,16 @@ def test_bad_arguments_are_refused(run_dir, rooms):
         evaluate_rooms(run_dir, rooms, episodes=0)
     with pytest.raises(ConfigError, match="no rooms"):
         evaluate_rooms(run_dir, [])
+
+
+def test_room_plots_show_each_room_and_refuse_an_unknown_seed(run_dir, rooms, tmp_path):
+    import matplotlib.image as mpimg
+
+    from experiments.avoidance.rooms import write_room_plots
+
+    out = write_room_plots(run_dir, rooms[:2], tmp_path / "rooms.png", steps=30)
+    h, w = mpimg.imread(out).shape[:2]
+    assert w > 1.5 * h  # two panels side by side
+    with pytest.raises(ConfigError, match="seed"):
+        write_room_plots(run_dir, rooms, tmp_path / "x.png", seed=5)
+    assert not (tmp_path / "x.png").exists()
