@@ -66,7 +66,7 @@ from __future__ import annotations
 from dcsjax.plots.hyperparameters import heatmap, sensitivity
 from dcsjax.plots.metrics import Metric as Metric
 from dcsjax.plots.metrics import censored, final_mean, metric_over_seeds, reached, summarize
-from dcsjax.plots.runs import distribution, learning_curves
+from dcsjax.plots.runs import distribution, learning_curves, profile
 from dcsjax.plots.selection import grid_axes
 
 __all__ = [
@@ -77,6 +77,7 @@ __all__ = [
     "heatmap",
     "learning_curves",
     "metric_over_seeds",
+    "profile",
     "reached",
     "sensitivity",
     "summarize",

@@ -1,5 +1,6 @@
-"""Figures of runs themselves: :func:`learning_curves` (per-trial bands over runs) and
-:func:`distribution` (a metric's distribution over runs)."""
+"""Figures of runs themselves: :func:`learning_curves` (per-trial bands over runs),
+:func:`distribution` (a metric's distribution over runs) and :func:`profile` (a rate over its
+threshold)."""
 
 from __future__ import annotations
 
@@ -231,4 +232,21 @@ def distribution(
         if capped:
             ax.axhline(cap, color="0.5", ls="--", lw=1)
     ax.set_title(f"{name}: distribution over runs{pooled_note(pooled)}", fontsize=9)
+    return ax
+
+
+def profile(prof: Mapping, *, label: str | None = None, xlabel: str = "threshold", ax=None):
+    """Draw a :func:`dcsjax.stats.threshold_profile`: the fraction of runs that pass against
+    the threshold, with its pointwise Wilson band; returns the Axes."""
+    for key in ("threshold", "fraction", "low", "high"):
+        if key not in prof:
+            raise ConfigError(f"profile: missing {key!r} (give dcsjax.stats.threshold_profile's)")
+    ax = new_ax(ax)
+    (line,) = ax.plot(prof["threshold"], prof["fraction"], lw=2, label=label)
+    ax.fill_between(prof["threshold"], prof["low"], prof["high"], color=line.get_color(), alpha=0.2)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("fraction of runs that pass (95 % Wilson band)")
+    if label:
+        ax.legend(fontsize=8)
     return ax

@@ -55,7 +55,13 @@ from dcsjax.stats.bootstrap import bootstrap_ci, difference_ci, iqm
 from dcsjax.stats.curves import learning_curve_band, moving_average, quantile_band
 from dcsjax.stats.multiple_testing import benjamini_hochberg, holm
 from dcsjax.stats.planning import power, seeds_needed
-from dcsjax.stats.rates import clopper_pearson_interval, newcombe_interval, rate, wilson_interval
+from dcsjax.stats.rates import (
+    clopper_pearson_interval,
+    newcombe_interval,
+    rate,
+    threshold_profile,
+    wilson_interval,
+)
 from dcsjax.stats.two_sample import mann_whitney, probability_of_improvement, welch_test
 
 __all__ = [
@@ -66,16 +72,17 @@ __all__ = [
     "clopper_pearson_interval",
     "difference_ci",
     "holm",
-    "newcombe_interval",
     "iqm",
     "learning_curve_band",
     "mann_whitney",
     "moving_average",
+    "newcombe_interval",
     "power",
     "probability_of_improvement",
     "quantile_band",
     "rate",
     "seeds_needed",
+    "threshold_profile",
     "welch_test",
     "wilson_interval",
 ]

@@ -10,7 +10,13 @@ from scipy import stats as _st
 from dcsjax.stats.base import NAN_POLICIES, Estimate, as_array, check_confidence, nan_check, need
 from dcsjax.validation import ConfigError, check_choice, check_int, check_real
 
-__all__ = ["clopper_pearson_interval", "newcombe_interval", "rate", "wilson_interval"]
+__all__ = [
+    "clopper_pearson_interval",
+    "newcombe_interval",
+    "rate",
+    "threshold_profile",
+    "wilson_interval",
+]
 
 
 _RATE_METHODS = ("wilson", "clopper-pearson")
@@ -107,3 +113,28 @@ def rate(
     f = wilson_interval if method == "wilson" else clopper_pearson_interval
     low, high = f(k, n, confidence)
     return Estimate(k / n, float(low), float(high), confidence, method, n)
+
+
+def threshold_profile(
+    x, thresholds, *, at_least: bool = True, also=None, confidence: float = 0.95
+) -> dict:
+    """A rate as a curve over its threshold (like a performance profile): for each ``t`` of
+    ``thresholds``, the fraction of the entries of ``x`` (one per seed) with ``x >= t``
+    (``at_least``) or ``x <= t`` (not ``at_least``), and, where ``also`` (bool per seed, e.g.
+    the other half of a criterion) is given, with ``also`` true as well; NaN entries never
+    pass. Returns ``{"threshold", "fraction", "low", "high"}`` (arrays; the band is each point's
+    Wilson interval, pointwise, not simultaneous)."""
+    x = as_array("x", x).astype(np.float64).reshape(-1)
+    t = as_array("thresholds", thresholds).astype(np.float64).reshape(-1)
+    need("x", x.size, at_least=1)
+    need("thresholds", t.size, at_least=1)
+    if not np.all(np.isfinite(t)):
+        raise ConfigError("thresholds must be finite numbers")
+    ok = np.ones_like(x, bool) if also is None else np.asarray(also, bool).reshape(-1)
+    if ok.shape != x.shape:
+        raise ConfigError(f"also has {ok.size} entries: expected one per entry of x ({x.size})")
+    with np.errstate(invalid="ignore"):
+        passes = (x[None] >= t[:, None]) if at_least else (x[None] <= t[:, None])
+    k = (passes & ok[None] & np.isfinite(x)[None]).sum(1)
+    bands = np.array([wilson_interval(int(ki), x.size, confidence) for ki in k])
+    return {"threshold": t, "fraction": k / x.size, "low": bands[:, 0], "high": bands[:, 1]}

@@ -435,3 +435,21 @@ def test_the_library_knows_no_experiment_words():
         if w in line
     ]
     assert not found, found
+
+
+def test_profile_draws_the_curve_and_its_band():
+    import matplotlib.pyplot as plt
+
+    from dcsjax import plots
+    from dcsjax.stats import threshold_profile
+
+    prof = threshold_profile([0.1, 0.2, 0.3, 0.4], np.linspace(0.0, 0.5, 6))
+    ax = plots.profile(prof, label="setting A", xlabel="speed threshold (m/s)")
+    (line,) = ax.get_lines()
+    np.testing.assert_allclose(line.get_ydata(), prof["fraction"])
+    band = ax.collections[0].get_paths()[0].vertices
+    assert band[:, 1].min() == pytest.approx(prof["low"].min())
+    assert band[:, 1].max() == pytest.approx(prof["high"].max())
+    plt.close(ax.figure)
+    with pytest.raises(ConfigError, match="fraction"):
+        plots.profile({"threshold": [0.0]})

@@ -620,3 +620,19 @@ def test_newcombe_interval_refuses_bad_counts():
 
     with pytest.raises(ConfigError, match="k2"):
         newcombe_interval(3, 10, 11, 10)
+
+
+def test_threshold_profile_against_a_hand_count():
+    from dcsjax.stats import threshold_profile, wilson_interval
+
+    speed = [0.1, 0.2, 0.3, 0.4, np.nan]
+    prof = threshold_profile(speed, [0.0, 0.25, 0.4, 0.5])
+    np.testing.assert_allclose(prof["fraction"], [4 / 5, 2 / 5, 1 / 5, 0.0])
+    assert prof["low"][1] == pytest.approx(wilson_interval(2, 5)[0])
+    # the other half of a criterion: collisions <= 2 per 100 m for seeds 1 and 3 only
+    prof = threshold_profile(speed, [0.0, 0.25], also=[False, True, False, True, True])
+    np.testing.assert_allclose(prof["fraction"], [2 / 5, 1 / 5])
+    low = threshold_profile([5.0, 1.0, 20.0], [1.0, 5.0, 19.0], at_least=False)
+    np.testing.assert_allclose(low["fraction"], [1 / 3, 2 / 3, 2 / 3])
+    with pytest.raises(ConfigError, match="also"):
+        threshold_profile(speed, [0.1], also=[True])
