@@ -25,6 +25,12 @@ def _points(d) -> str:
     return f"{100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}]"
 
 
+def _p(row) -> str:
+    """A Mann-Whitney p-value with its Holm adjustment over the table (when there is one)."""
+    p = f"{row['mann_whitney_p']:.2g}"
+    return p + (f" ({row['mann_whitney_p_holm']:.2g})" if "mann_whitney_p_holm" in row else "")
+
+
 def _interval(e, fmt="{:.2f}") -> str:
     """``value [low, high]`` of ``[value, low, high]``."""
     return (fmt + " [" + fmt + ", " + fmt + "]").format(*e)
@@ -261,17 +267,17 @@ def markdown(
                     _points(v["useful_difference"]),
                     _interval(v["collisions_total_median_difference"], "{:+.0f}"),
                     _interval(v["p_fewer_collisions_total"]),
-                    f"{v['mann_whitney_p']:.2g}",
+                    _p(v),
                 ]
             )
         text += "\n\n" + markdown_table(
             [
                 "condition vs reference",
-                "learned at end: difference (95 % bootstrap)",
+                "learned at end: difference (95 % Newcombe)",
                 "useful at end: difference",
                 "training collisions: median difference",
                 "P(fewer training collisions)",
-                "Mann-Whitney p",
+                "Mann-Whitney p (Holm)",
             ],
             lines,
         )
@@ -286,7 +292,7 @@ def markdown(
                     _interval(e["speed_median_difference"], "{:+.3f}"),
                     _interval(e["collisions_median_difference"], "{:+.2f}"),
                     _interval(e["p_fewer_collisions"]),
-                    f"{e['mann_whitney_p']:.2g}",
+                    _p(e),
                     "; ".join(
                         "—" if e[k] is None else str(e[k])
                         for k in ("seeds_needed_for_learned", "seeds_needed_for_useful")
@@ -296,12 +302,12 @@ def markdown(
         text += "\n\n" + markdown_table(
             [
                 "realistic vs idealized",
-                "learned at end: difference (95 % bootstrap)",
+                "learned at end: difference (95 % Newcombe)",
                 "useful at end: difference",
                 "speed m/s: median difference",
                 "collisions / 100 m: median difference",
                 "P(fewer collisions / 100 m)",
-                "Mann-Whitney p",
+                "Mann-Whitney p (Holm)",
                 "seeds per condition for 80 % power: learned; useful",
             ],
             lines,

@@ -22,9 +22,11 @@ whole run and reported as censored).
 
 **Against a reference condition** (``versus``, e.g. learning from scratch vs starting from
 prior knowledge; only conditions with the reference's seeds and trials): the differences of the
-learned-at-end and useful fractions with bootstrap intervals, the median difference of the
-whole run's collisions with its interval, the probability that a seed of the condition pays
-fewer collisions than one of the reference, and a Mann-Whitney test.
+learned-at-end and useful fractions with Newcombe intervals
+(:func:`dcsjax.stats.newcombe_interval`), the median difference of the whole run's collisions
+with its bootstrap interval, the probability that a seed of the condition pays fewer
+collisions than one of the reference, and a Mann-Whitney test, its p-value also Holm-adjusted
+over the table's comparisons (``mann_whitney_p_holm``).
 
 **The periodic checks** (when the run made them): per check, over the seeds still training at
 it, the median trial count, the fractions meeting the criterion and useful (the goal above, on
@@ -33,11 +35,12 @@ collisions per 100 m; ``python -m experiments.report --checks N`` prints up to `
 condition (evenly spaced from the first to the last), the JSON record holds them all.
 
 Realistic vs idealized, for conditions that differ only in the sonar (same seeds, trials and
-other grid values): the differences of the learned-at-end and useful-at-end fractions and of
-the median speed and collisions per 100 m (mean action, test world), each with a bootstrap
-interval, the probability that a seed of the realistic condition has fewer collisions per
+other grid values): the differences of the learned-at-end and useful-at-end fractions (Newcombe
+intervals) and of the median speed and collisions per 100 m (mean action, test world, bootstrap
+intervals), the probability that a seed of the realistic condition has fewer collisions per
 100 m than one of the idealized condition (with its interval; 0.5 = no difference), a
-Mann-Whitney test on collisions per 100 m, and the seeds per condition a two-sided test at 5 %
+Mann-Whitney test on collisions per 100 m (Holm-adjusted over the table's pairs as well), and the
+seeds per condition a two-sided test at 5 %
 would need for 80 % power to detect the observed difference in the learned and in the useful
 fraction.
 """
@@ -52,7 +55,9 @@ import numpy as np
 
 from dcsjax.stats import (
     difference_ci,
+    holm,
     mann_whitney,
+    newcombe_interval,
     probability_of_improvement,
     seeds_needed,
     wilson_interval,
@@ -94,6 +99,23 @@ def label_of(run: str, cfg: dict) -> dict:
 def _est(e) -> list[float]:
     """``[value, low, high]`` of a :class:`dcsjax.stats` estimate with its interval."""
     return [float(e.value), float(e.low), float(e.high)]
+
+
+def fraction_difference(x, y) -> list[float]:
+    """``[difference, low, high]`` of the fractions of true entries of ``x`` and ``y`` (one per
+    seed), with Newcombe's interval: a difference of fractions needs its own interval."""
+    x, y = np.asarray(x, bool), np.asarray(y, bool)
+    return list(newcombe_interval(int(x.sum()), x.size, int(y.sum()), y.size))
+
+
+def with_holm(rows: list[dict], key: str = "mann_whitney_p") -> list[dict]:
+    """``rows`` (one table's family of tests) with ``key + "_holm"``: the p-values adjusted by
+    Holm's step-down correction over the family (:func:`dcsjax.stats.holm`)."""
+    if rows:
+        _, adj = holm([r[key] for r in rows])
+        for r, a in zip(rows, adj):
+            r[f"{key}_holm"] = float(a)
+    return rows
 
 
 def _frac(x: np.ndarray) -> dict:
@@ -217,7 +239,6 @@ def effect(
     (la, da), (lb, db) = a, b
     xa = da["learned_at_end"].values.astype(np.float64)
     xb = db["learned_at_end"].values.astype(np.float64)
-    diff = difference_ci(xa, xb, statistic="mean", seed=BOOT_SEED)
     ua, ub = (useful(d, goal_speed, goal_collisions).astype(np.float64) for d in (da, db))
     ca = da["final_collisions_per_100m"].sel(condition="test_mean").values
     cb = db["final_collisions_per_100m"].sel(condition="test_mean").values
@@ -233,8 +254,8 @@ def effect(
     return {
         "a": la,
         "b": lb,
-        "learned_difference": _est(diff),
-        "useful_difference": _est(difference_ci(ua, ub, statistic="mean", seed=BOOT_SEED)),
+        "learned_difference": fraction_difference(xa, xb),
+        "useful_difference": fraction_difference(ua, ub),
         "speed_median_difference": _est(difference_ci(sa, sb, statistic="median", seed=BOOT_SEED)),
         "collisions_median_difference": _est(
             difference_ci(ca, cb, statistic="median", seed=BOOT_SEED)
@@ -255,13 +276,13 @@ def versus(a: tuple[dict, object], ref: tuple[dict, object], **goal) -> dict:
 
     ta, tr = collision_cost(da)[0], collision_cost(dr)[0]
     fewer = probability_of_improvement(-ta, -tr, seed=BOOT_SEED)
-    f = lambda ds: ds["learned_at_end"].values.astype(np.float64)  # noqa: E731
-    g = lambda ds: useful(ds, **goal).astype(np.float64)  # noqa: E731
+    f = lambda ds: ds["learned_at_end"].values  # noqa: E731
+    g = lambda ds: useful(ds, **goal)  # noqa: E731
     return {
         "a": la,
         "reference": lr,
-        "learned_difference": diff(f(da), f(dr)),
-        "useful_difference": diff(g(da), g(dr)),
+        "learned_difference": fraction_difference(f(da), f(dr)),
+        "useful_difference": fraction_difference(g(da), g(dr)),
         "collisions_total_median_difference": diff(ta, tr, "median"),
         "p_fewer_collisions_total": _est(fewer),
         "mann_whitney_p": float(mann_whitney(ta, tr).pvalue),
@@ -314,4 +335,4 @@ def record(
         vs = [
             versus(c, ref, **goal) for c in conds if c[0] != ref[0] and size(c[1]) == size(ref[1])
         ]
-    return {"conditions": rows, "realistic_vs_ideal": effects, "versus": vs}
+    return {"conditions": rows, "realistic_vs_ideal": with_holm(effects), "versus": with_holm(vs)}

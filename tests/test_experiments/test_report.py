@@ -352,3 +352,16 @@ def test_the_run_comparison_against_a_hand_computation(tmp_path, monkeypatch, ca
     out = capsys.readouterr().out
     assert "| realistic | realistic | 4 × 20 | 75 % [" in out and line in out
     assert out.rstrip().endswith("commits: realistic abc, ideal abc")
+
+
+def test_fraction_differences_use_newcombe_and_p_values_get_holm():
+    from dcsjax.stats import newcombe_interval
+
+    a = ({"run": "r", "sonar": "realistic", "progress": 5.0}, _dataset([1, 1, 1, 0], [1, 2, 3, 4]))
+    b = ({"run": "i", "sonar": "ideal", "progress": 5.0}, _dataset([1, 0, 0, 0], [5, 6, 7, 8]))
+    e = RP.effect(a, b)
+    assert e["learned_difference"] == pytest.approx(list(newcombe_interval(3, 4, 1, 4)))
+    # Holm over a family, by hand: p = 0.01, 0.04, 0.03 -> 0.03, max(0.06, 0.04), 0.06
+    rows = tables.with_holm([{"mann_whitney_p": p} for p in (0.01, 0.04, 0.03)])
+    assert [r["mann_whitney_p_holm"] for r in rows] == pytest.approx([0.03, 0.06, 0.06])
+    assert tables.with_holm([]) == []
