@@ -138,3 +138,13 @@ def test_the_heldout_preview_numbers_are_its_stored_record():
     rec = json.loads((ROOT / "results" / "heldout-v1-preview" / "summary.json").read_text())
     assert summary_table(rec["summary"]) in (ROOT / "docs" / "results.md").read_text()
     assert [r["rooms"] for r in rec["summary"]] == [10] * 4 and rec["heldout"] == "heldout-v1"
+
+
+def test_the_heldout_tight_level_numbers_are_its_stored_record():
+    import json
+
+    from experiments.avoidance.rooms import summary_table
+
+    rec = json.loads((ROOT / "results" / "heldout-v1-gap1.1" / "summary.json").read_text())
+    assert summary_table(rec["summary"]) in (ROOT / "docs" / "results.md").read_text()
+    assert rec["summary"][0]["rooms"] == 100 and rec["summary"][0]["seeds"] == 128
