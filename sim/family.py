@@ -452,9 +452,11 @@ def difficulty(rooms: list[dict], batch: int = 50, log=print) -> list[dict]:
     ``batch`` rooms per call of one compiled program (the last batch padded)."""
     import jax
 
+    from .params import make_params
     from .worlds import free_poses, stack_worlds
 
     d = DIFFICULTY
+    dt = round(float(make_params(sonar=d["sonar"]).dt), 6)  # the control period, 0.1 s
     out = []
     for i in range(0, len(rooms), batch):
         part = rooms[i : i + batch]
@@ -464,7 +466,7 @@ def difficulty(rooms: list[dict], batch: int = 50, log=print) -> list[dict]:
         key = jax.random.fold_in(jax.random.key(d["key"]), i // batch)
         tot = wanderer_totals(stack_worlds(worlds), poses, key, d["steps"], sonar=d["sonar"])
         c100 = collisions_per_100m(tot)
-        speed = tot["distance"].sum(-1) / np.maximum(tot["steps"].sum(-1) * 0.1, 1e-9)
+        speed = tot["distance"].sum(-1) / np.maximum(tot["steps"].sum(-1) * dt, 1e-9)
         for j in range(len(part)):
             out.append(
                 {

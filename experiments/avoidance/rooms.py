@@ -31,7 +31,7 @@ import sim
 from dcsjax.validation import ConfigError, check_int, check_real
 from experiments.avoidance import streams
 from experiments.avoidance.datasets import load_agents
-from experiments.avoidance.evaluation import per_run_params, pooled
+from experiments.avoidance.evaluation import meets_criterion, per_run_params, pooled
 
 TOTALS = ("distance", "collisions", "steps", "coverage", "gyration", "turning_s")
 COVERAGE_RATIO = 0.5  # [decision] useful needs coverage >= this x the wanderer's
@@ -70,12 +70,11 @@ def evaluate_rooms(
     prog, params = s.program, s.params
     agent_p = per_run_params(prog, params["agent"], n)
     base = params["sim_test"]  # the run's sonar and robot; the room's walls replace the world
-    slots = sim.worlds.DEFAULT_MAX_SEGMENTS  # every room in the same slots: one program
     keys_all = streams.stream(s.run_keys, "rooms")
     out = {f"{who}{v}": [] for who in ("", "wanderer_") for v in TOTALS}
     t0 = time.perf_counter()
     for m, room in enumerate(rooms):
-        world = sim.family.room_world(room, max_segments=slots)
+        world = sim.family.room_world(room)  # every room in the default 64 slots: one program
         p = base.replace(world=world)
         poses = sim.free_poses(world, episodes, seed=cfg["evaluation"]["pose_seed"])
         keys = streams.episode_keys(keys_all, m, episodes)
@@ -96,11 +95,8 @@ def evaluate_rooms(
         data[f"{who}speed"] = (("seed", "room"), speed)
         data[f"{who}collisions_per_100m"] = (("seed", "room"), c100)
         data[f"{who}mean_coverage"] = (("seed", "room"), arrays[f"{who}coverage"].mean(-1))
-    crit = cfg["criterion"]
-    useful = (
-        (data["speed"][1] >= crit["speed"])
-        & (data["collisions_per_100m"][1] <= crit["collisions_per_100m"])
-        & (data["mean_coverage"][1] >= coverage_ratio * data["wanderer_mean_coverage"][1])
+    useful = meets_criterion(data["speed"][1], data["collisions_per_100m"][1], cfg["criterion"]) & (
+        data["mean_coverage"][1] >= coverage_ratio * data["wanderer_mean_coverage"][1]
     )
     data["useful"] = (("seed", "room"), useful)
     return xr.Dataset(

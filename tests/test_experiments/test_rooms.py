@@ -2,6 +2,8 @@
 not change the totals they ride along with, the wanderer drives the same episodes, and
 "useful" is the criterion and the coverage rule computed from the stored episodes."""
 
+import json
+
 import jax
 import numpy as np
 import pytest
@@ -58,7 +60,7 @@ def test_the_dataset_is_seed_by_room_and_useful_is_its_rule(ds, rooms):
     speed, c100 = pooled(tot, 0.1)
     np.testing.assert_allclose(ds.speed.values, speed)
     crit = ds.attrs["coverage_ratio"]
-    cfg = __import__("json").loads(ds.attrs["config"])["criterion"]
+    cfg = json.loads(ds.attrs["config"])["criterion"]
     want = (
         (speed >= cfg["speed"])
         & (c100 <= cfg["collisions_per_100m"])
