@@ -403,6 +403,86 @@ def collisions_per_100m(totals: dict) -> np.ndarray:
 
 # --------------------------------------------------------------------------- the held-out set
 
+# --------------------------------------------------------------------------- training rooms
+
+FAMILY_KEYS = ("name", "width", "height", "obstacles", "shapes", "min_gap")
+# [decision] the shipped training family: the held-out set's ranges (8-12 m sides, 3-5
+# obstacles, every shape) at its tightest gap, under a name of its own, so its rooms are new
+# draws of the same kind as the held-out rooms and never one of them
+TRAIN_FAMILIES = {
+    "train-v1": dict(
+        name="train-v1",
+        width=(8.0, 12.0),
+        height=(8.0, 12.0),
+        obstacles=(3, 5),
+        shapes=SHAPES,
+        min_gap=1.1,
+    ),
+}
+
+
+def family_from_dict(data, where: str = "family") -> Family:
+    """A validated :class:`Family` from its JSON structure (``name``, ``width``, ``height``,
+    ``obstacles``, ``shapes``, ``min_gap``; ranges as two-element lists). Errors name the
+    field; unknown keys are refused."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: a family is a JSON object with keys {', '.join(FAMILY_KEYS)}")
+    unknown = sorted(set(data) - set(FAMILY_KEYS))
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown family key {unknown[0]!r}; allowed: {', '.join(FAMILY_KEYS)}"
+        )
+    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+    try:
+        return Family(**kw)
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+
+
+def family_to_dict(family: Family) -> dict:
+    """The JSON structure of :func:`family_from_dict`."""
+    out = {k: getattr(family, k) for k in FAMILY_KEYS}
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+
+
+def load_family(spec: str) -> Family:
+    """The family ``spec`` names: a shipped one (:data:`TRAIN_FAMILIES`) or a JSON file of
+    :func:`family_from_dict`'s structure."""
+    if spec in TRAIN_FAMILIES:
+        return Family(**TRAIN_FAMILIES[spec])
+    p = Path(spec)
+    if not p.is_file():
+        raise ConfigError(
+            f"{spec}: no such family file (shipped families: {', '.join(TRAIN_FAMILIES)})"
+        )
+    try:
+        data = json.loads(p.read_text())
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"{spec}: not a family JSON file: {e}") from None
+    return family_from_dict(data, where=spec)
+
+
+@functools.lru_cache(maxsize=16)
+def training_rooms(family: Family, count: int) -> tuple[dict, ...]:
+    """Rooms ``0 … count − 1`` of ``family`` (:func:`sample_room`), refusing the held-out
+    set's families; cached, since a run's configuration is resolved more than once."""
+    refuse_heldout(family)
+    check_int("training_rooms: count", count, lo=1, hi=100_000)
+    return tuple(sample_room(family, seed, attempts=HELDOUT_ATTEMPTS) for seed in range(count))
+
+
+def room_stack(rooms, max_segments: int = DEFAULT_MAX_SEGMENTS, multiple: int = 8) -> World:
+    """The rooms (dicts of :func:`sample_room`, or :class:`~sim.worlds.World` values) as one
+    stacked :class:`~sim.worlds.World` with a leading room axis, each padded to the slots of
+    the largest (the fewest, a multiple of ``multiple``, that hold it: :func:`sim.fit_world`)."""
+    from .worlds import fit_world, segments_of, stack_worlds
+
+    worlds = [r if isinstance(r, World) else room_world(r, max_segments) for r in rooms]
+    need = max(max(1, len(segments_of(w))) for w in worlds)
+    slots = min(max_segments, -(-need // multiple) * multiple)
+    return stack_worlds([fit_world(w, multiple=slots, max_segments=slots) for w in worlds])
+
+
 # [decision] the held-out benchmark, version 1: 100 rooms at each least gap, drawn from one
 # family that differs only in the gap. Its family names ("heldout-v1/gap1.1", ...) seed its
 # rooms; nothing else may use a name that starts with HELDOUT_VERSION (refuse_heldout), so

@@ -14,6 +14,7 @@ value: a new rules file or pre-training changes values only, never the compiled 
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 import sim
@@ -39,6 +40,23 @@ def load_worlds(cfg: dict):
     # the fewest slots (a multiple of 8) that hold it, which only makes the simulator faster
     # (bit-identical results, see sim.fit_world)
     return sim.fit_world(train), sim.fit_world(test)
+
+
+def load_rooms(cfg: dict):
+    """The training stack of ``run.train_family`` (``run.train_rooms`` rooms, stacked with a
+    leading room axis, :func:`sim.family.room_stack`), or ``None`` when it is off. Errors name
+    the key."""
+    r = cfg["run"]
+    if r["train_family"] is None:
+        return None
+    from sim import family
+
+    try:
+        fam = family.load_family(r["train_family"])
+        fam = fam.replace(max_segments=r["max_segments"])
+        return family.room_stack(family.training_rooms(fam, r["train_rooms"]), r["max_segments"])
+    except ConfigError as e:
+        raise ConfigError(f"run.train_family = {r['train_family']!r}: {e}") from None
 
 
 def sim_config(max_segments: int, cull_slots: int = 0) -> sim.SimConfig:
@@ -86,6 +104,16 @@ def build_params(cfg: dict, check_only: bool = False, worlds: tuple | None = Non
             raise ConfigError(f"run.cull_slots ({which} world): {e}") from None
 
     sim_train, sim_test = make(train, "training"), make(test, "test")
+    rooms = load_rooms(cfg)
+    if rooms is not None and cull:
+        from sim.culling import check_cull_slots
+
+        for i in range(rooms.walls.shape[0]):
+            one = sim_train.replace(world=jax.tree.map(lambda x, i=i: x[i], rooms))
+            try:
+                check_cull_slots(one, sim_config(rooms.max_segments, cull))
+            except CullSlotsError as e:
+                raise ConfigError(f"run.cull_slots (training room {i}): {e}") from None
     c = cfg["controller"]
     rules = prior_rules(cfg) if c["init"] == "rules" else None  # validated here, before jit
     if check_only:
@@ -100,6 +128,9 @@ def build_params(cfg: dict, check_only: bool = False, worlds: tuple | None = Non
         "sim_test": sim_test,
         "criterion": {k: f32(v) for k, v in cfg["criterion"].items()},
         "prior": prior,
+        # the training rooms (run.train_family): present only when on, so that off the
+        # parameters, and the program, are those of one training world
+        **({} if rooms is None else {"rooms": rooms}),
     }
 
 

@@ -310,6 +310,36 @@ _KEYS: list[Key] = [
     Key("run", "world", None, True, "path", optional=True, help="training world JSON"),
     Key("run", "test_world", None, True, "path", optional=True, help="test world JSON"),
     Key("run", "max_segments", 64, True, "int", (4, 100_000), help="wall capacity of a world"),
+    # [decision] off by default (the paper trains in one world); on, each run trains in rooms
+    # of a family (sim.family), drawn per segment of run.room_trials trials
+    Key(
+        "run",
+        "train_family",
+        None,
+        True,
+        "path",
+        optional=True,
+        help="train across rooms: a shipped family (train-v1) or a family JSON file "
+        "(sim.family.load_family); null: the training world alone",
+    ),
+    Key(
+        "run",
+        "train_rooms",
+        64,
+        True,
+        "int",
+        (1, 100_000),
+        help="rooms of run.train_family in the stack (its seeds 0 ... N-1)",
+    ),
+    Key(
+        "run",
+        "room_trials",
+        1,
+        True,
+        "int",
+        (1, 10_000_000),
+        help="trials per room: after each run.room_trials trials a run draws its next room",
+    ),
     # [decision] off by default: the same results, but not faster in the shipped worlds
     # (sim.culling)
     Key(
@@ -518,7 +548,9 @@ def _check(key: Key, v) -> None:
         check_choice(key.dotted, v, key.choices)
     elif key.kind == "path":
         if not isinstance(v, str):
-            what = "rules" if key.dotted == "controller.rules" else "world"
+            what = {"controller.rules": "rules", "run.train_family": "family"}.get(
+                key.dotted, "world"
+            )
             raise ConfigError(f"{key.dotted} must be a path to a {what} JSON file, got {v!r}")
     elif key.checked_by is None:
         lo, hi, lo_open, hi_open = key.range
@@ -541,6 +573,10 @@ class Static:
     check_episodes: int = 0  # > 0: the carry holds a per-run "frozen" flag (early stopping)
     lateral: str = "dense"  # the controller's lateral storage (controller.lateral)
     max_degree: int = 16  # K of controller.lateral = "lists"
+    # > 0: training across a stack of this many rooms (run.train_family): the carry holds each
+    # run's room index and the parameters the stack (``params["rooms"]``); 0: one world
+    train_rooms: int = 0
+    room_trials: int = 1  # trials per room (run.room_trials)
     # [decision] False: one set of hyper-parameters shared by every seed (broadcast, in_axes
     # None). True: every leaf of the traced parameters has a leading run axis (a sweep: grid
     # points x seeds flattened into one batch), vmapped with in_axes 0.
@@ -573,4 +609,6 @@ def static_of(cfg: dict) -> Static:
         max_segments=r["max_segments"],
         cull_slots=r["cull_slots"],
         check_episodes=cfg["evaluation"]["check_episodes"],
+        train_rooms=r["train_rooms"] if r["train_family"] is not None else 0,
+        room_trials=r["room_trials"],
     )

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import sim
+from dcsjax.batching import apply_where
 from experiments.avoidance import streams
 from experiments.avoidance.build import controller, initial_agent, sim_config
 from experiments.avoidance.config import Static
@@ -87,6 +88,12 @@ def by_sharing(tree, shared, f_run, f_shared, prefix: str = ""):
         lambda path, x: f_shared(x) if prefix + jax.tree_util.keystr(path) in names else f_run(x),
         tree,
     )
+
+
+def room_world(stack, index):
+    """The world(s) of ``stack`` (a :class:`sim.World` with a leading room axis) at
+    ``index`` (a room index, or one per run)."""
+    return jax.tree.map(lambda x: x[index], stack)
 
 
 def _walls_corner(world):
@@ -182,13 +189,26 @@ class Program:
         def one(key, p):
             k = jax.random.fold_in(key, streams.RUN_STREAMS["init"])
             agent = initial_agent(self.ctl, p)
-            c = fresh_carry(self.env, k, agent, p["sim_train"], self.st.trials)
+            p_sim = p["sim_train"]
+            if self.st.train_rooms:  # the first segment's room (the worlds stream)
+                kw = jax.random.fold_in(key, streams.RUN_STREAMS["worlds"])
+                kd, _ = streams.segment_keys(kw[None], jnp.zeros((1,), jnp.int32))
+                room = self._draw_room(kd)[0]
+                p_sim = p_sim.replace(world=room_world(p["rooms"], room))
+            c = fresh_carry(self.env, k, agent, p_sim, self.st.trials)
+            if self.st.train_rooms:
+                c["room"], c["worlds_key"] = room, kw
             if self.st.check_episodes:
                 # early stopping (criterion.early_stop): set by the driver after a check
                 c["frozen"] = jnp.zeros((), bool)
             return c
 
         return jax.vmap(one, in_axes=(0, self.axes(params)))(seed_keys, params)
+
+    def _draw_room(self, keys):
+        """A room index per key (``keys[R, 2]``), uniform over the stack's rooms."""
+        w = self.st.train_rooms
+        return jax.vmap(lambda k: jax.random.randint(k, (), 0, w, jnp.int32))(keys)
 
     # ---- one chunk of loop iterations over all seeds -------------------------------------------
 
@@ -201,6 +221,13 @@ class Program:
         p_agent = params["agent"]
         a_ax, s_ax = self.axes(p_agent, at("agent")), self.axes(p_sim, at(sim_key))
         n = keys.shape[0]
+        # training across rooms (run.train_family): each run drives in its own room of the
+        # stack params["rooms"], the world gathered by the run's room index
+        rooms = bool(self.st.train_rooms) and sim_key == "sim_train" and "room" in carry
+        if rooms:
+            stack = params["rooms"]
+            w_ax = jax.tree.map(lambda _: None, p_sim) if s_ax is None else s_ax
+            w_ax = w_ax.replace(world=jax.tree.map(lambda _: 0, p_sim.world))
 
         def body(c, t):
             # [decision] the step's key folds in the run's own step count, not the position in
@@ -249,7 +276,29 @@ class Program:
             # at the previous iteration; ``done`` equals ``c["sim"].pending > 0``). u is the
             # pre-clip sample (eq. 10): the simulator clips it to the actuator limits for
             # execution only
-            new_sim, cinfo = env.advance(k_env, k_or, c["sim"], u, p_sim, params_axis=s_ax)
+            if rooms:
+                # a trial counted now that completes a segment of st.room_trials trials draws
+                # the next segment's room; where it differs, the robot starts the next trial
+                # at that room's start (env.reset) instead of orienting where it is
+                seg, at_end = jnp.divmod(trial, self.st.room_trials)
+                switch = done & active & (at_end == 0)
+                k_draw, k_reset = streams.segment_keys(c["worlds_key"], seg)
+                room = jnp.where(switch, self._draw_room(k_draw), c["room"])
+                moved = room != c["room"]
+                # the robots that move skip the orientation pass (their transition is
+                # replaced by the reset; ``done`` masks what they report in the accumulators)
+                sim_in = c["sim"].replace(pending=jnp.where(moved, 0, c["sim"].pending))
+                p_run = p_sim.replace(world=room_world(stack, c["room"]))
+                new_sim, cinfo = env.advance(k_env, k_or, sim_in, u, p_run, params_axis=w_ax)
+
+                def reset(_, key, r, p):
+                    return env.reset(key, p.replace(world=room_world(stack, r)))[1]
+
+                new_sim = apply_where(
+                    reset, moved, new_sim, (k_reset, room, p_sim), arg_axes=(0, 0, s_ax)
+                )
+            else:
+                new_sim, cinfo = env.advance(k_env, k_or, c["sim"], u, p_sim, params_axis=s_ax)
             # the environment's reward (sim.reward, eqs. 17-18 and r_final) from the carried
             # potential Ψ(s_{t-1}) and Ψ(s_t) of the new readings. [decision] Ψ is computed
             # once per step, here, on the merged readings and carried: recomputing Ψ(s_{t-1})
@@ -281,6 +330,9 @@ class Program:
             }
             if "frozen" in c:
                 new["frozen"] = c["frozen"]
+            if "room" in c:
+                new["room"] = room if rooms else c["room"]
+                new["worlds_key"] = c["worlds_key"]
             return new, None
 
         out, _ = jax.lax.scan(body, carry, jnp.arange(n_steps))

@@ -23,6 +23,10 @@ stream                  index  what draws from it
 ``rooms``               7      evaluations in other rooms (the held-out set,
                                :func:`~experiments.avoidance.rooms.evaluate_rooms`): room
                                ``m`` of the list, episode ``e``: episode ``(m, e)``
+``worlds``              8      training across rooms (``run.train_family``): segment
+                               ``j`` of the run (its trials ``j·room_trials`` onwards)
+                               draws its room from ``fold_in(fold_in(worlds, j), 0)`` and,
+                               when the room changes, its reset from ``fold_in(…, 1)``
 ======================  =====  ==========================================================
 
 An **episode** key (:func:`episode_keys`) splits once more: its reset draws from
@@ -61,6 +65,7 @@ RUN_STREAMS = {
     "trajectory": 5,
     "reeval": 6,
     "rooms": 7,
+    "worlds": 8,
 }
 SEEDS = {
     "pretrain": 0,
@@ -97,6 +102,15 @@ def episode_keys(stream_keys, index, n_episodes: int):
         return jax.vmap(lambda e: jax.random.fold_in(ki, e))(jnp.arange(n_episodes))
 
     return jax.vmap(one)(stream_keys)
+
+
+def segment_keys(worlds_keys, segment):
+    """Per run, the room draw's and the reset's keys of training segment ``segment[R]``
+    (``worlds_keys[R, 2]``: the runs' ``worlds`` stream): ``([R, 2], [R, 2])``."""
+    k = jax.vmap(jax.random.fold_in)(worlds_keys, segment)
+    return jax.vmap(lambda x: jax.random.fold_in(x, 0))(k), jax.vmap(
+        lambda x: jax.random.fold_in(x, 1)
+    )(k)
 
 
 def reset_key(episode_key):

@@ -9,6 +9,8 @@ reinforcement + trial records), JAX against a plain NumPy loop for one seed. Pri
                                       # dense against neighbour lists, alternating chunks
     python -m experiments.bench.train --seeds 1024 --steps 500 --repeats 6 --cull-slots 17 --ab
                                       # the full wall cast against per-robot culling
+    python -m experiments.bench.train --seeds 1024 --steps 500 --repeats 4 --train-family train-v1 \
+        --train-rooms 64 --ab             # one training world against a stack of 64 rooms
     python -m experiments.bench.train --seeds 96 --grid sonar=realistic,ideal --ab
                                       # a sweep's step: per-run parameters against shared ones
     python -m experiments.bench.train --seeds 1024 --steps 1000 --repeats 6 --n-max 25,50,100,200
@@ -109,6 +111,17 @@ def parse_args(argv):
         "radius in both worlds: >= 17 for the built-in ones)",
     )
     ap.add_argument(
+        "--train-family",
+        default=None,
+        help="training across rooms of this family (--set run.train_family=...; shipped: train-v1)",
+    )
+    ap.add_argument(
+        "--train-rooms",
+        type=int,
+        default=None,
+        help="rooms in the stack with --train-family (--set run.train_rooms=N)",
+    )
+    ap.add_argument(
         "--ab",
         action="store_true",
         help="A/B instead of the table: the configuration without --lateral/--max-degree/"
@@ -189,19 +202,24 @@ def parse_args(argv):
             ("controller.lateral", args.lateral),
             ("controller.max_degree", args.max_degree),
             ("run.cull_slots", args.cull_slots),
+            ("run.train_family", args.train_family),
+            ("run.train_rooms", args.train_rooms),
         )
         if v is not None
     ]
+    if args.train_rooms is not None and args.train_family is None:
+        ap.error("--train-rooms sets the stack's size of --train-family: give --train-family too")
     if args.grid and not args.ab:
         ap.error("--grid times a sweep's step as an A/B: add --ab")
     if args.grid and args.b_sets:
         ap.error(
             "--grid compares per-run against shared parameters: leave out "
-            "--lateral/--max-degree/--cull-slots (use --set for both sides)"
+            "--lateral/--max-degree/--cull-slots/--train-family (use --set for both sides)"
         )
     if args.ab and not args.b_sets and not args.grid:
         ap.error(
-            "--ab compares against --lateral/--max-degree/--cull-slots: give at least one of them"
+            "--ab compares against --lateral/--max-degree/--cull-slots/--train-family: give at "
+            "least one of them"
         )
     args.n_max_list = None
     if args.n_max is not None:

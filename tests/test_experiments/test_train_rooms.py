@@ -1,0 +1,152 @@
+"""Training across rooms (``run.train_family``): a stack of one world is today's run bit for
+bit, a run changes room only at the end of a segment and then starts at the new room's start
+and senses its walls, the rooms follow the ``worlds`` stream, and bad settings are refused
+before anything compiles."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import jax
+import numpy as np
+import pytest
+
+import sim
+from dcsjax.validation import ConfigError
+from experiments.avoidance import resolve, streams
+from sim import family
+
+
+def _chunks(setup, n_chunks: int, n_steps: int = 60):
+    p = setup.program
+    c = p.init(setup.run_keys, setup.params)
+    for _ in range(n_chunks):
+        c = p.chunk(c, setup.keys("train"), setup.params, "sim_train", n_steps, True, True)
+    return c
+
+
+def _with_stack(setup, worlds, room_trials: int = 1):
+    st = dataclasses.replace(setup.static, train_rooms=len(worlds), room_trials=room_trials)
+    return dataclasses.replace(
+        setup, static=st, params={**setup.params, "rooms": family.room_stack(worlds)}
+    )
+
+
+def _equal(a, b) -> bool:
+    return all(
+        np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True)
+    )
+
+
+def test_a_stack_of_the_training_world_alone_is_todays_run_bit_for_bit(tiny_setup):
+    s = tiny_setup()
+    base = _chunks(s, 3)
+    one = _chunks(_with_stack(s, [s.worlds["train"]]), 3)
+    assert _equal(base["buffer"], one["buffer"])  # every trial record
+    assert _equal((base["agent"], base["sim"]), (one["agent"], one["sim"]))
+    assert np.all(np.asarray(one["room"]) == 0)
+    # and the records are not trivially equal: trials ended and were recorded
+    assert np.isfinite(np.asarray(base["buffer"]["steps"])).sum() >= 2
+
+
+def test_a_run_changes_room_only_at_a_segment_end_and_starts_there(tiny_setup):
+    """Two rooms (the training and the test world, padded alike), 2 trials per segment, the
+    ideal sonar (readings are the noise-free distances, clipped to the range): stepping one
+    iteration at a time, a room changes only when a trial completes a segment, to the room
+    the run's worlds stream draws for that segment; the robot is then at the new room's start
+    and its readings are that room's distances, and everywhere the readings are those of the
+    run's room."""
+    s = tiny_setup("sim.sonar=ideal", trials=40)
+    train, test = s.worlds["train"], s.worlds["test"]
+    s2 = _with_stack(s, [train, test], room_trials=2)
+    stack = s2.params["rooms"]
+    prog = s2.program
+    c = prog.init(s2.run_keys, s2.params)
+    wkeys = streams.stream(s2.run_keys, "worlds")
+    n = len(wkeys)
+    # the room each segment draws, per run (segments 0 ... 40)
+    draws = np.stack(
+        [
+            np.asarray(prog._draw_room(streams.segment_keys(wkeys, np.full(n, j, np.int32))[0]))
+            for j in range(41)
+        ]
+    )
+    assert np.array_equal(np.asarray(c["room"]), draws[0])
+    p_sim = s2.params["sim_train"]
+
+    @jax.jit
+    def readings_in(room, pose):  # the clipped noise-free readings in the run's room
+        def one(r, q):
+            p = p_sim.replace(world=jax.tree.map(lambda x: x[r], stack))
+            return jax.numpy.clip(sim.sonar_distances(q, p), p.x_min, p.x_max)
+
+        return jax.vmap(one)(room, pose)
+
+    log = []
+    for _ in range(500):
+        c = prog.chunk(c, s2.keys("train"), s2.params, "sim_train", 1, True, True)
+        log.append(
+            jax.device_get((c["room"], c["trial"], c["sim"].pose, c["sim"].readings, c["sim"].t))
+        )
+    room, trial, pose, readings, t = (np.stack(x) for x in zip(*log))
+    prev_room = np.concatenate([draws[:1], room[:-1]])
+    prev_trial = np.concatenate([np.zeros((1, n), int), trial[:-1]])
+    counted = trial > prev_trial
+    seg_end = counted & (trial % 2 == 0)
+    # a segment that ends draws the next segment's room; the room changes nowhere else
+    np.testing.assert_array_equal(room[seg_end], draws[trial // 2, np.arange(n)][seg_end])
+    moved = room != prev_room
+    assert not np.any(moved & ~seg_end)
+    # a move starts the next trial at the new room's start
+    start = np.asarray(stack.start)[room]
+    np.testing.assert_array_equal(pose[moved][:, :2], start[moved][:, :2])
+    assert np.all(t[moved] == 0)
+    # everywhere, the readings are those of the run's own room
+    got = np.asarray(readings_in(room.reshape(-1), pose.reshape(-1, 3))).reshape(readings.shape)
+    np.testing.assert_allclose(readings, got, atol=1e-5)
+    switches, stays = int(moved.sum()), int((seg_end & ~moved).sum())
+    assert switches >= 2 and stays > 0
+
+
+def test_a_family_run_draws_its_rooms_and_stays_valid(tiny_setup):
+    s = tiny_setup("run.train_family=train-v1", "run.train_rooms=6")
+    assert s.static.train_rooms == 6 and s.params["rooms"].walls.shape[0] == 6
+    rooms = family.training_rooms(family.load_family("train-v1"), 6)
+    want = family.room_stack(rooms)
+    assert _equal(s.params["rooms"], want)
+    c = _chunks(s, 2)
+    assert set(np.asarray(c["room"]).tolist()) <= set(range(6))
+    assert np.isfinite(np.asarray(c["buffer"]["steps"])).sum() >= 2
+
+
+def test_bad_training_families_are_refused_before_compiling(tiny_config, tmp_path):
+    held = tmp_path / "held.json"
+    held.write_text(
+        json.dumps({**family.family_to_dict(family.load_family("train-v1")), "name": "heldout-v1"})
+    )
+    with pytest.raises(ConfigError, match=r"run.train_family = .*held-out set"):
+        tiny_config(f"run.train_family={held}")
+    with pytest.raises(ConfigError, match=r"run.train_family = .*no such family file"):
+        tiny_config(f"run.train_family={tmp_path / 'missing.json'}")
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"name": "mine", "width": [8, 12], "gap": 1.0}))
+    with pytest.raises(ConfigError, match=r"unknown family key 'gap'"):
+        tiny_config(f"run.train_family={bad}")
+    wide = tmp_path / "wide.json"
+    wide.write_text(json.dumps({"name": "mine", "width": [-1, 12]}))
+    with pytest.raises(ConfigError, match=r"Family.width\[0\]"):
+        tiny_config(f"run.train_family={wide}")
+    with pytest.raises(ConfigError, match=r"run.train_rooms"):
+        tiny_config("run.train_family=train-v1", "run.train_rooms=0")
+
+
+def test_resolve_refuses_before_drawing_a_heldout_room():
+    with pytest.raises(ConfigError, match="held-out"):
+        family.training_rooms(family.heldout_family(1.1), 2)
+
+
+def test_resolve_keeps_the_program_of_one_world_when_off(tiny_config):
+    s = resolve(tiny_config())
+    assert s.static.train_rooms == 0 and "rooms" not in s.params
