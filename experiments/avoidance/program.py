@@ -197,7 +197,9 @@ class Program:
                 p_sim = p_sim.replace(world=room_world(p["rooms"], room))
             c = fresh_carry(self.env, k, agent, p_sim, self.st.trials)
             if self.st.train_rooms:
-                c["room"], c["worlds_key"] = room, kw
+                # the room's walls ride in the carry: gathered from the stack only when the
+                # room changes, not at every step
+                c["room"], c["worlds_key"], c["world"] = room, kw, p_sim.world
             if self.st.check_episodes:
                 # early stopping (criterion.early_stop): set by the driver after a check
                 c["frozen"] = jnp.zeros((), bool)
@@ -288,14 +290,19 @@ class Program:
                 # the robots that move skip the orientation pass (their transition is
                 # replaced by the reset; ``done`` masks what they report in the accumulators)
                 sim_in = c["sim"].replace(pending=jnp.where(moved, 0, c["sim"].pending))
-                p_run = p_sim.replace(world=room_world(stack, c["room"]))
+                p_run = p_sim.replace(world=c["world"])
                 new_sim, cinfo = env.advance(k_env, k_or, sim_in, u, p_run, params_axis=w_ax)
 
                 def reset(_, key, r, p):
-                    return env.reset(key, p.replace(world=room_world(stack, r)))[1]
+                    w = room_world(stack, r)
+                    return env.reset(key, p.replace(world=w))[1], w
 
-                new_sim = apply_where(
-                    reset, moved, new_sim, (k_reset, room, p_sim), arg_axes=(0, 0, s_ax)
+                new_sim, world = apply_where(
+                    reset,
+                    moved,
+                    (new_sim, c["world"]),
+                    (k_reset, room, p_sim),
+                    arg_axes=(0, 0, s_ax),
                 )
             else:
                 new_sim, cinfo = env.advance(k_env, k_or, c["sim"], u, p_sim, params_axis=s_ax)
@@ -332,6 +339,7 @@ class Program:
                 new["frozen"] = c["frozen"]
             if "room" in c:
                 new["room"] = room if rooms else c["room"]
+                new["world"] = world if rooms else c["world"]
                 new["worlds_key"] = c["worlds_key"]
             return new, None
 

@@ -32,6 +32,7 @@ from dcsjax.validation import ConfigError, check_int, check_real
 from experiments.avoidance import streams
 from experiments.avoidance.datasets import load_agents
 from experiments.avoidance.evaluation import meets_criterion, per_run_params, pooled
+from experiments.avoidance.program import room_world
 
 TOTALS = ("distance", "collisions", "steps", "coverage", "gyration", "turning_s")
 COVERAGE_RATIO = 0.5  # [decision] useful needs coverage >= this x the wanderer's
@@ -45,16 +46,20 @@ def evaluate_rooms(
     episodes: int = 8,
     steps: int | None = None,
     coverage_ratio: float = COVERAGE_RATIO,
+    n_devices: int | None = None,
     log=print,
 ):
     """An :class:`xarray.Dataset` over ``seed``, ``room`` (and ``episode``) of the controllers
     of the run directory ``source`` (or a pair ``(config, agents)``, the agents with a leading
     seed axis) in ``rooms`` (default: the held-out set at least gap
     ``gap``, or all of it), with the wanderer on the same episodes (variables ``wanderer_*``)
-    and whether each seed is ``useful`` in each room (see the module)."""
+    and whether each seed is ``useful`` in each room (see the module). The seeds are split
+    over ``n_devices`` local devices (default: all, as training does with ``--cpu-devices``);
+    the rooms are padded to the slots of the largest (:func:`sim.family.room_stack`), which
+    gives the distances of any other padding."""
     import xarray as xr
 
-    from experiments.avoidance.setup import resolve
+    from experiments.avoidance.setup import pad_runs, resolve
 
     check_int("evaluate_rooms: episodes", episodes, lo=1, hi=10_000)
     check_real("evaluate_rooms: coverage_ratio", coverage_ratio, lo=0.0, hi=10.0)
@@ -66,15 +71,18 @@ def evaluate_rooms(
         "evaluate_rooms: steps", cfg["run"]["eval_steps"] if steps is None else steps, lo=1
     )
     n = int(np.asarray(agents.step).shape[0])
-    s = resolve(cfg, n_devices=1, n_seeds=n, eval_steps=n_steps)
+    s = resolve(cfg, n_devices=n_devices, n_seeds=n, eval_steps=n_steps)
     prog, params = s.program, s.params
-    agent_p = per_run_params(prog, params["agent"], n)
+    n_runs = s.static.n_seeds  # n, padded to a multiple of the devices
+    agents = pad_runs(agents, n_runs - n)
+    agent_p = per_run_params(prog, params["agent"], n_runs)
     base = params["sim_test"]  # the run's sonar and robot; the room's walls replace the world
     keys_all = streams.stream(s.run_keys, "rooms")
     out = {f"{who}{v}": [] for who in ("", "wanderer_") for v in TOTALS}
     t0 = time.perf_counter()
-    for m, room in enumerate(rooms):
-        world = sim.family.room_world(room)  # every room in the default 64 slots: one program
+    stack = sim.family.room_stack(rooms)  # every room in the same slots: one program
+    for m in range(len(rooms)):
+        world = room_world(stack, m)
         p = base.replace(world=world)
         poses = sim.free_poses(world, episodes, seed=cfg["evaluation"]["pose_seed"])
         keys = streams.episode_keys(keys_all, m, episodes)
@@ -83,7 +91,7 @@ def evaluate_rooms(
                 policy, agents, agent_p, p, poses, keys, n_steps, "sim_test", behaviour=True
             )
             for v in TOTALS:
-                out[f"{who}{v}"].append(np.asarray(tot[v]))
+                out[f"{who}{v}"].append(np.asarray(tot[v])[:n])
         if log and ((m + 1) % 10 == 0 or m + 1 == len(rooms)):
             log(f"rooms: {m + 1}/{len(rooms)} ({time.perf_counter() - t0:.0f} s)")
     arrays = {k: np.stack(v, axis=1) for k, v in out.items()}  # [seed, room, episode]
@@ -115,6 +123,8 @@ def evaluate_rooms(
             "episodes": episodes,
             "steps": n_steps,
             "coverage_ratio": coverage_ratio,
+            "devices": s.static.n_devices,
+            "slots": int(stack.walls.shape[-3]),
             "seconds": round(time.perf_counter() - t0, 1),
             "config": json.dumps(cfg),
         },
@@ -202,6 +212,23 @@ def write_room_plots(source, rooms: list[dict], out, *, seed: int = 0, steps: in
     return out
 
 
+def summary_table(rows: list[dict]) -> str:
+    """A Markdown table of :func:`rooms_summary` rows (what the docs print)."""
+    head = (
+        "| least gap | rooms | seeds useful in ≥ 90 % of rooms | seed-room pairs useful "
+        "| collisions / 100 m (median seed-room pair): learned / wanderer | speed (m/s): learned / "
+        "wanderer | coverage (cells): learned / wanderer |\n|---|---|---|---|---|---|---|\n"
+    )
+    lines = [
+        f"| {r['min_gap']:g} m | {r['rooms']} | {100 * r['seeds_useful_in_90pct_of_rooms']:.0f} % "
+        f"| {100 * r['pairs_useful']:.0f} % | {r['collisions_per_100m']:.1f} / "
+        f"{r['wanderer_collisions_per_100m']:.1f} | {r['speed']:.2f} / {r['wanderer_speed']:.2f} "
+        f"| {r['coverage']:.0f} / {r['wanderer_coverage']:.0f} |"
+        for r in rows
+    ]
+    return head + "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> int:
     import argparse
 
@@ -216,10 +243,20 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="default run.eval_steps")
     ap.add_argument("--json", default=None, help="write the summary here")
     ap.add_argument(
+        "--cpu-devices",
+        type=int,
+        default=None,
+        help="split the seeds over N host devices (as the experiment's --cpu-devices)",
+    )
+    ap.add_argument(
         "--plot", default=None, help="a PNG of seed 0 and the wanderer in one room per gap"
     )
     a = ap.parse_args(argv)
     try:
+        if a.cpu_devices is not None:
+            from experiments.avoidance.cli import use_cpu_devices
+
+            use_cpu_devices(a.cpu_devices)
         if a.plot:
             gaps = a.gap or list(sim.family.HELDOUT_GAPS)
             shown = [sim.family.heldout_rooms(g)[0] for g in gaps]
@@ -244,6 +281,7 @@ def main(argv=None) -> int:
         rec["rooms_per_gap"] = a.rooms or sim.family.HELDOUT_ROOMS
         rec["heldout"] = sim.family.HELDOUT_VERSION
         rec["seconds"] = ds.attrs["seconds"]
+        rec["devices"], rec["slots"] = ds.attrs["devices"], ds.attrs["slots"]
         rec["provenance"] = provenance(
             sys.argv[1:] if argv is None else list(argv), "python -m experiments.avoidance.rooms"
         )
@@ -253,20 +291,3 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
-
-
-def summary_table(rows: list[dict]) -> str:
-    """A Markdown table of :func:`rooms_summary` rows (what the docs print)."""
-    head = (
-        "| least gap | rooms | seeds useful in ≥ 90 % of rooms | seed-room pairs useful "
-        "| collisions / 100 m (median seed-room pair): learned / wanderer | speed (m/s): learned / "
-        "wanderer | coverage (cells): learned / wanderer |\n|---|---|---|---|---|---|---|\n"
-    )
-    lines = [
-        f"| {r['min_gap']:g} m | {r['rooms']} | {100 * r['seeds_useful_in_90pct_of_rooms']:.0f} % "
-        f"| {100 * r['pairs_useful']:.0f} % | {r['collisions_per_100m']:.1f} / "
-        f"{r['wanderer_collisions_per_100m']:.1f} | {r['speed']:.2f} / {r['wanderer_speed']:.2f} "
-        f"| {r['coverage']:.0f} / {r['wanderer_coverage']:.0f} |"
-        for r in rows
-    ]
-    return head + "\n".join(lines) + "\n"

@@ -100,3 +100,22 @@ def test_room_plots_show_each_room_and_refuse_an_unknown_seed(run_dir, rooms, tm
     with pytest.raises(ConfigError, match="seed"):
         write_room_plots(run_dir, rooms, tmp_path / "x.png", seed=5)
     assert not (tmp_path / "x.png").exists()
+
+
+def test_rooms_padded_alike_give_the_episodes_of_the_default_padding(ds, run_dir, rooms):
+    """The evaluation pads every room to the slots of the largest (fewer than the default 64):
+    room 0's episodes equal those of the same room in 64 slots, bit for bit."""
+    from experiments.avoidance.setup import resolve
+
+    cfg, agents = run_dir
+    assert ds.attrs["slots"] < 64
+    s = resolve(cfg, n_devices=1, eval_steps=50)
+    world = sim.family.room_world(rooms[0])  # 64 slots
+    assert world.walls.shape[0] == 64
+    poses = sim.free_poses(world, 3, seed=cfg["evaluation"]["pose_seed"])
+    keys = streams.episode_keys(streams.stream(s.run_keys, "rooms"), 0, 3)
+    agent_p = per_run_params(s.program, s.params["agent"], s.n_real)
+    p = s.params["sim_test"].replace(world=world)
+    tot = s.program.run_episodes("mean", agents, agent_p, p, poses, keys, 50, behaviour=True)
+    for v in ("distance", "collisions", "steps", "coverage", "gyration", "turning_s"):
+        np.testing.assert_array_equal(ds[v].values[:, 0], tot[v])
