@@ -131,6 +131,69 @@ def evaluate_rooms(
     )
 
 
+HELDOUT_NAME = "heldout"  # RUN/heldout.npz + .json: the run's seed x room dataset
+
+
+def save_rooms(ds, run_dir) -> Path:
+    """Store ``ds`` (:func:`evaluate_rooms` of the run ``run_dir``) in the run's directory as
+    ``heldout.npz``/``.json`` (:func:`dcsjax.results.save_arrays`, atomic), merged with what
+    is stored there: rooms evaluated before and not in ``ds`` are kept, those in ``ds``
+    replaced. Both must have the same seeds, episodes, steps and coverage ratio (else a
+    :class:`ConfigError` naming the mismatch, and nothing is written). ``experiments.report``
+    reads it (a table per least gap)."""
+    import xarray as xr
+
+    from dcsjax import results as R
+
+    old = load_rooms(run_dir)
+    if old is not None:
+        for k in ("episodes", "steps", "coverage_ratio"):
+            if old.attrs[k] != ds.attrs[k]:
+                raise ConfigError(
+                    f"{Path(run_dir) / HELDOUT_NAME}.npz holds rooms evaluated with {k} = "
+                    f"{old.attrs[k]}, this evaluation has {ds.attrs[k]}: evaluate with the "
+                    "same settings, or move the stored file away"
+                )
+        if old.sizes["seed"] != ds.sizes["seed"]:
+            raise ConfigError(
+                f"{Path(run_dir) / HELDOUT_NAME}.npz holds {old.sizes['seed']} seeds, this "
+                f"evaluation {ds.sizes['seed']}"
+            )
+        keep = [r for r in old.room.values.tolist() if r not in set(ds.room.values.tolist())]
+        ds = xr.concat([old.sel(room=keep), ds], dim="room", data_vars="all") if keep else ds
+        ds.attrs = {**old.attrs, **ds.attrs}
+    arrays = {f"var_{k}": np.asarray(v.values) for k, v in ds.data_vars.items()}
+    arrays |= {f"coord_{k}": np.asarray(ds[k].values) for k in ("room", "min_gap", "difficulty")}
+    dims = {k: list(v.dims) for k, v in ds.data_vars.items()}
+    attrs = {k: v for k, v in ds.attrs.items() if k != "source"}
+    path = Path(run_dir) / HELDOUT_NAME
+    R.save_arrays(path, arrays, {"attrs": attrs, "dims": dims})
+    return path.with_suffix(".npz")
+
+
+def load_rooms(run_dir):
+    """The run's stored held-out dataset (:func:`save_rooms`), or ``None`` when it has none."""
+    import xarray as xr
+
+    from dcsjax import results as R
+
+    path = Path(run_dir) / HELDOUT_NAME
+    if not path.with_suffix(".json").exists():
+        return None
+    arrays, meta = R.load_arrays(path)
+    data = {
+        k[4:]: (tuple(meta["dims"][k[4:]]), v) for k, v in arrays.items() if k.startswith("var_")
+    }
+    n_seed = next(iter(data.values()))[1].shape[0]
+    coords = {
+        "seed": np.arange(n_seed),
+        "room": arrays["coord_room"].astype(str),
+        "min_gap": ("room", arrays["coord_min_gap"]),
+        "difficulty": ("room", arrays["coord_difficulty"]),
+    }
+    return xr.Dataset(data, coords=coords, attrs=meta["attrs"])
+
+
 def rooms_summary(ds, share: float = 0.9) -> list[dict]:
     """Per least gap: the fraction of seed-room pairs useful, the fraction of seeds useful in
     at least ``share`` of the rooms, and medians over rooms of the learned controllers' and
@@ -243,6 +306,12 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="default run.eval_steps")
     ap.add_argument("--json", default=None, help="write the summary here")
     ap.add_argument(
+        "--save",
+        action="store_true",
+        help="store the seed x room dataset in the run directory (heldout.npz, merged with "
+        "rooms stored before), which python -m experiments.report RUN then reports",
+    )
+    ap.add_argument(
         "--cpu-devices",
         type=int,
         default=None,
@@ -267,7 +336,17 @@ def main(argv=None) -> int:
         for g in gaps:
             level = sim.family.heldout_rooms(g)
             rooms += level[: a.rooms] if a.rooms else level
+        if a.save and load_rooms(a.run) is not None:  # a mismatch is refused before the work
+            ds0 = load_rooms(a.run)
+            for k, v in (("episodes", a.episodes), ("steps", a.steps)):
+                if v is not None and ds0.attrs[k] != v:
+                    raise ConfigError(
+                        f"--save: {a.run}/{HELDOUT_NAME}.npz holds rooms evaluated with "
+                        f"{k} = {ds0.attrs[k]}, not {v}"
+                    )
         ds = evaluate_rooms(a.run, rooms, episodes=a.episodes, steps=a.steps)
+        if a.save:
+            print(f"stored {save_rooms(ds, a.run)}")
     except ConfigError as e:
         print(f"error: {e}")
         return 2

@@ -46,6 +46,7 @@ from pathlib import Path
 from experiments.report.formatting import (
     checks_markdown,
     condition_card,
+    heldout_markdown,
     interim_markdown,
     markdown,
     pct,
@@ -75,6 +76,7 @@ __all__ = [
     "condition_card",
     "conditions",
     "effect",
+    "heldout_markdown",
     "interim",
     "interim_markdown",
     "markdown",
@@ -97,5 +99,7 @@ def report(
     ``paths``; ``versus_path``: a run (one condition) every other condition is compared with;
     ``checks``: the periodic checks printed per condition (the record holds them all)."""
     rec = record(paths, versus_path, goal_speed, goal_collisions)
-    text = markdown(rec["conditions"], rec["realistic_vs_ideal"], rec["versus"], checks)
+    text = markdown(
+        rec["conditions"], rec["realistic_vs_ideal"], rec["versus"], checks, rec["heldout"]
+    )
     return text, rec

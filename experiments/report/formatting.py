@@ -180,8 +180,47 @@ def _pair_name(a: dict, b: dict) -> str:
     return name({**a, "run": runs, "sonar": f"{a['sonar']} vs {b['sonar']}"})
 
 
+def heldout_markdown(rows: list[dict]) -> str:
+    """The held-out rooms of :func:`experiments.report.tables.heldout` as a Markdown table."""
+    if not rows:
+        return ""
+    body = [
+        [
+            name(r),
+            f"{r['min_gap']:g} m",
+            f"{r['seeds']} × {r['rooms']}",
+            pct(r["seeds_useful_in_share"]),
+            _quartiles([100 * x for x in r["rooms_useful_per_seed"]], "{:.0f}"),
+            f"{100 * r['pairs_useful']:.0f} %",
+            "{:.1f} / {:.1f}".format(*r["collisions_per_100m"]),
+            "{:.2f} / {:.2f}".format(*r["speed"]),
+            "{:.0f} / {:.0f}".format(*r["mean_coverage"]),
+        ]
+        for r in rows
+    ]
+    share = rows[0]["share"]
+    return markdown_table(
+        [
+            "condition",
+            "least gap",
+            "seeds × rooms",
+            f"seeds useful in ≥ {100 * share:.0f} % of rooms",
+            "rooms useful per seed, % (q25 / median / q75)",
+            "seed-room pairs useful",
+            "collisions / 100 m: learned / wanderer (medians)",
+            "speed m/s: learned / wanderer",
+            "coverage (cells): learned / wanderer",
+        ],
+        body,
+    )
+
+
 def markdown(
-    rows: list[dict], effects: list[dict], versus_rows: list[dict] = (), checks: int = 0
+    rows: list[dict],
+    effects: list[dict],
+    versus_rows: list[dict] = (),
+    checks: int = 0,
+    heldout_rows: list[dict] = (),
 ) -> str:
     head = [
         "condition",
@@ -312,4 +351,10 @@ def markdown(
             ],
             lines,
         )
+    if heldout_rows:
+        text += (
+            "\n\n*Held-out rooms* (mean action; useful in a room: the criterion and coverage "
+            ">= the ratio stored with the evaluation x the wanderer's on the same episodes):\n\n"
+        )
+        text += heldout_markdown(heldout_rows)
     return text

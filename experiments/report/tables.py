@@ -64,6 +64,7 @@ from dcsjax.stats import (
 )
 from dcsjax.validation import ConfigError
 from experiments.avoidance.datasets import load
+from experiments.avoidance.rooms import load_rooms
 from experiments.avoidance.streams import SEEDS
 from experiments.avoidance.summary import TRAPPED_RUN
 
@@ -302,6 +303,37 @@ def pairs(conds: list[tuple[dict, object]], dim: str = "sonar", a="realistic", b
     return [(g[a], g[b]) for g in by.values() if a in g and b in g]
 
 
+def heldout(label: dict, ds, share: float = 0.9) -> list[dict]:
+    """Per least gap of a run's held-out dataset (:func:`experiments.avoidance.rooms.load_rooms`,
+    seed x room): the seeds useful in at least ``share`` of the rooms (a fraction of seeds, so
+    a Wilson interval), each seed's share of rooms useful (quartiles over seeds), the seed-room
+    pairs useful (no interval: the pairs of one seed are not independent), and the medians
+    over seed-room pairs of the learned controllers' and the wanderer's collisions per 100 m,
+    speed and coverage."""
+    rows = []
+    for g in sorted(set(np.asarray(ds.min_gap).tolist())):
+        d = ds.where(ds.min_gap == g, drop=True)
+        u = np.asarray(d.useful, bool)
+        med = lambda v, d=d: float(np.nanmedian(np.asarray(d[v])))  # noqa: E731
+        rows.append(
+            {
+                "label": label,
+                "min_gap": g,
+                "rooms": int(u.shape[1]),
+                "seeds": int(u.shape[0]),
+                "share": share,
+                "seeds_useful_in_share": _frac(u.mean(1) >= share),
+                "rooms_useful_per_seed": _q(u.mean(1)),
+                "pairs_useful": float(u.mean()),
+                **{
+                    k: [med(k), med(f"wanderer_{k}")]
+                    for k in ("collisions_per_100m", "speed", "mean_coverage")
+                },
+            }
+        )
+    return rows
+
+
 def record(
     paths: list[Path],
     versus_path: Path | None = None,
@@ -335,4 +367,16 @@ def record(
         vs = [
             versus(c, ref, **goal) for c in conds if c[0] != ref[0] and size(c[1]) == size(ref[1])
         ]
-    return {"conditions": rows, "realistic_vs_ideal": with_holm(effects), "versus": with_holm(vs)}
+    # the held-out rooms a run stores (python -m experiments.avoidance.rooms RUN --save)
+    held = []
+    for path in dict.fromkeys(Path(p) for p in paths):
+        ds = load_rooms(path)
+        if ds is not None:
+            label = label_of(path.name, json.loads(ds.attrs["config"]))
+            held += heldout(label, ds)
+    return {
+        "conditions": rows,
+        "realistic_vs_ideal": with_holm(effects),
+        "versus": with_holm(vs),
+        "heldout": held,
+    }

@@ -119,3 +119,49 @@ def test_rooms_padded_alike_give_the_episodes_of_the_default_padding(ds, run_dir
     tot = s.program.run_episodes("mean", agents, agent_p, p, poses, keys, 50, behaviour=True)
     for v in ("distance", "collisions", "steps", "coverage", "gyration", "turning_s"):
         np.testing.assert_array_equal(ds[v].values[:, 0], tot[v])
+
+
+def test_a_stored_evaluation_loads_back_and_merges_by_room(ds, tmp_path):
+    from experiments.avoidance.rooms import load_rooms, save_rooms
+
+    assert load_rooms(tmp_path) is None
+    first = ds.isel(room=[0, 1])
+    save_rooms(first, tmp_path)
+    back = load_rooms(tmp_path)
+    for v in ds.data_vars:
+        np.testing.assert_array_equal(back[v].values, first[v].values)
+    assert back.min_gap.values.tolist() == [1.3, 1.3] and back.attrs["episodes"] == 3
+    # a later evaluation of rooms 1 and 2: room 0 kept, room 1 replaced, room 2 added
+    second = ds.isel(room=[1, 2]).copy(deep=True)
+    second["distance"] = second["distance"] + 1.0
+    save_rooms(second, tmp_path)
+    merged = load_rooms(tmp_path)
+    assert merged.room.values.tolist() == [ds.room.values[i] for i in (0, 1, 2)]
+    np.testing.assert_array_equal(merged.distance.values[:, 0], ds.distance.values[:, 0])
+    np.testing.assert_array_equal(merged.distance.values[:, 1], ds.distance.values[:, 1] + 1.0)
+    # other settings are refused, and the stored file stays as it was
+    other = ds.isel(room=[2]).copy()
+    other.attrs = {**other.attrs, "episodes": 5}
+    before = (tmp_path / "heldout.npz").read_bytes()
+    with pytest.raises(ConfigError, match="episodes = 3"):
+        save_rooms(other, tmp_path)
+    assert (tmp_path / "heldout.npz").read_bytes() == before
+
+
+def test_the_report_table_of_heldout_rooms_against_a_hand_count(ds):
+    from experiments.report import heldout_markdown
+    from experiments.report.tables import heldout
+
+    d = ds.copy(deep=True)
+    # seed 0 useful in both 1.3 m rooms, seed 1 in one of them; nobody at 2.0 m
+    d["useful"] = (("seed", "room"), np.array([[True, True, False], [True, False, False]]))
+    rows = heldout({"run": "r", "sonar": "realistic", "progress": 20}, d)
+    r13, r20 = rows
+    assert (r13["min_gap"], r13["rooms"], r13["seeds"]) == (1.3, 2, 2)
+    assert r13["seeds_useful_in_share"]["k"] == 1 and r13["seeds_useful_in_share"]["n"] == 2
+    assert r13["pairs_useful"] == 0.75 and r13["rooms_useful_per_seed"] == [0.625, 0.75, 0.875]
+    assert r20["seeds_useful_in_share"]["k"] == 0 and r20["pairs_useful"] == 0.0
+    want = float(np.median(d.collisions_per_100m.values[:, :2]))
+    assert r13["collisions_per_100m"][0] == pytest.approx(want)
+    text = heldout_markdown(rows)
+    assert "| r: realistic, progress 20 | 1.3 m | 2 × 2 | 50 % [" in text
