@@ -14,8 +14,37 @@ packages) sit in ``tests/`` itself.
 from __future__ import annotations
 
 import json
+import os
+import shutil
+import sys
+import tempfile
 
 import pytest
+
+CACHE_ENV = "JAX_COMPILATION_CACHE_DIR"
+
+
+def pytest_configure(config):
+    """One persistent XLA compilation cache for the whole session, empty at its start: the
+    test processes (both pytest-xdist workers) and every subprocess a test starts (the
+    command-line, notebook and multi-device tests) load a program another one compiled
+    instead of compiling it again. A loaded program is the compiled one, so results are the
+    same; each session starts cold, as CI does. A cache the caller names in the environment is
+    used instead (and kept)."""
+    if hasattr(config, "workerinput") or os.environ.get(CACHE_ENV):
+        return  # a worker inherits the controller's environment
+    path = tempfile.mkdtemp(prefix="dcsjax-tests-xla-")
+    os.environ[CACHE_ENV] = path
+    config._dcsjax_xla_cache = path
+    if "jax" in sys.modules:  # imported already (a plugin): set it in this process too
+        sys.modules["jax"].config.update("jax_compilation_cache_dir", path)
+
+
+def pytest_unconfigure(config):
+    path = getattr(config, "_dcsjax_xla_cache", None)
+    if path:
+        shutil.rmtree(path, ignore_errors=True)
+
 
 # the tiny run: the command line's options and the configuration keys it sets
 TINY_SIZE = {"seeds": 2, "trials": 6, "chunk_steps": 60, "eval_steps": 40}
