@@ -148,3 +148,41 @@ def test_the_heldout_tight_level_numbers_are_its_stored_record():
     rec = json.loads((ROOT / "results" / "heldout-v1-gap1.1" / "summary.json").read_text())
     assert summary_table(rec["summary"]) in (ROOT / "docs" / "results.md").read_text()
     assert rec["summary"][0]["rooms"] == 100 and rec["summary"][0]["seeds"] == 128
+
+
+def test_the_family_runs_numbers_are_its_stored_record():
+    """The test-world table of the run trained across the family is ``condition_card`` of
+    ``results/rooms128/report.json``, and the section names the run's commit."""
+    import json
+
+    from experiments.report import condition_card
+
+    rec = json.loads((ROOT / "results" / "rooms128" / "report.json").read_text())
+    (row,) = rec["conditions"]
+    card = condition_card(
+        row, "trained across 256 rooms of train-v1; 128 seeds × 10,000 trials", "realistic sonar"
+    )
+    text = (ROOT / "docs" / "results.md").read_text()
+    assert card in text
+    prov = json.loads((ROOT / "results" / "rooms128" / "config.json").read_text())["provenance"]
+    assert prov["git_commit"][:7] in text and "run.train_family=train-v1" in prov["command"]
+    assert row["seeds"] == 128 and row["trials"] == 10_000
+
+
+def test_the_training_across_rooms_cost_is_its_stored_benchmark():
+    import json
+
+    b = json.loads((ROOT / "results" / "bench-train-rooms" / "bench.json").read_text())["ab"][0]
+    line = (
+        f"The stack trains at {b['agent_steps_per_s_b'] / 1e3:,.0f}k agent-steps/s against "
+        f"{b['agent_steps_per_s_a'] / 1e3:,.0f}k: ×{b['speedup_b_over_a']:.2f} the speed, "
+        f"{100 * (1 / b['speedup_b_over_a'] - 1):.0f} % more time per step"
+    )
+    assert line in (ROOT / "docs" / "performance.md").read_text()
+    assert (
+        b["seeds"] == 1024
+        and "--train-rooms 256"
+        in json.loads((ROOT / "results" / "bench-train-rooms" / "bench.json").read_text())[
+            "machine"
+        ]["command"]
+    )
