@@ -100,6 +100,11 @@ def report(
     ``checks``: the periodic checks printed per condition (the record holds them all)."""
     rec = record(paths, versus_path, goal_speed, goal_collisions)
     text = markdown(
-        rec["conditions"], rec["realistic_vs_ideal"], rec["versus"], checks, rec["heldout"]
+        rec["conditions"],
+        rec["realistic_vs_ideal"],
+        rec["versus"],
+        checks,
+        rec["heldout"],
+        rec["heldout_versus"],
     )
     return text, rec

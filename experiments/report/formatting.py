@@ -215,12 +215,42 @@ def heldout_markdown(rows: list[dict]) -> str:
     )
 
 
+def heldout_versus_markdown(rows: list[dict]) -> str:
+    """:func:`experiments.report.tables.heldout_versus` rows as a Markdown table."""
+    if not rows:
+        return ""
+    share = rows[0]["share"]
+    body = [
+        [
+            f"{name(v['a'])} vs {name(v['reference'])}",
+            f"{v['min_gap']:g} m",
+            str(v["rooms"]),
+            _points(v["seeds_useful_in_share_difference"]),
+            _points(v["rooms_useful_per_seed_median_difference"]),
+            _p(v),
+        ]
+        for v in rows
+    ]
+    return markdown_table(
+        [
+            "held-out rooms: run vs reference",
+            "least gap",
+            "rooms (both)",
+            f"seeds useful in ≥ {100 * share:.0f} % of rooms: difference (95 % Newcombe)",
+            "rooms useful per seed: median difference",
+            "Mann-Whitney p (Holm)",
+        ],
+        body,
+    )
+
+
 def markdown(
     rows: list[dict],
     effects: list[dict],
     versus_rows: list[dict] = (),
     checks: int = 0,
     heldout_rows: list[dict] = (),
+    heldout_versus_rows: list[dict] = (),
 ) -> str:
     head = [
         "condition",
@@ -357,4 +387,6 @@ def markdown(
             ">= the ratio stored with the evaluation x the wanderer's on the same episodes):\n\n"
         )
         text += heldout_markdown(heldout_rows)
+    if heldout_versus_rows:
+        text += "\n\n" + heldout_versus_markdown(heldout_versus_rows)
     return text

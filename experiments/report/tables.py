@@ -329,6 +329,40 @@ def heldout(label: dict, ds, share: float = 0.9) -> list[dict]:
                     k: [med(k), med(f"wanderer_{k}")]
                     for k in ("collisions_per_100m", "speed", "mean_coverage")
                 },
+                # per room: its name, its difficulty and the fraction of seeds useful in it
+                "per_room": [
+                    {"room": str(r), "difficulty": float(dif), "seeds_useful": float(f)}
+                    for r, dif, f in zip(d.room.values, d.difficulty.values, u.mean(0))
+                ],
+            }
+        )
+    return rows
+
+
+def heldout_versus(a: tuple[dict, object], ref: tuple[dict, object], share: float = 0.9):
+    """Per least gap, a run's held-out rooms against the reference run's, on the rooms both
+    evaluated: the difference of the fractions of seeds useful in at least ``share`` of the
+    rooms (Newcombe) and of each seed's share of rooms useful (median difference, bootstrap
+    interval; Mann-Whitney p)."""
+    (la, da), (lr, dr) = a, ref
+    common = [r for r in da.room.values.tolist() if r in set(dr.room.values.tolist())]
+    rows = []
+    for g in sorted(set(np.asarray(da.sel(room=common).min_gap).tolist())):
+        rooms = [r for r in common if float(da.min_gap.sel(room=r)) == g]
+        ua = np.asarray(da.useful.sel(room=rooms), bool).mean(1)
+        ur = np.asarray(dr.useful.sel(room=rooms), bool).mean(1)
+        rows.append(
+            {
+                "a": la,
+                "reference": lr,
+                "min_gap": g,
+                "rooms": len(rooms),
+                "seeds_useful_in_share_difference": fraction_difference(ua >= share, ur >= share),
+                "rooms_useful_per_seed_median_difference": _est(
+                    difference_ci(ua, ur, statistic="median", seed=BOOT_SEED)
+                ),
+                "mann_whitney_p": float(mann_whitney(ua, ur).pvalue),
+                "share": share,
             }
         )
     return rows
@@ -374,9 +408,19 @@ def record(
         if ds is not None:
             label = label_of(path.name, json.loads(ds.attrs["config"]))
             held += heldout(label, ds)
+    held_vs = []
+    ref_rooms = None if versus_path is None else load_rooms(Path(versus_path))
+    if ref_rooms is not None:
+        ref_label = label_of(Path(versus_path).name, json.loads(ref_rooms.attrs["config"]))
+        for path in dict.fromkeys(Path(p) for p in paths):
+            ds = load_rooms(path)
+            if ds is not None and path.resolve() != Path(versus_path).resolve():
+                label = label_of(path.name, json.loads(ds.attrs["config"]))
+                held_vs += heldout_versus((label, ds), (ref_label, ref_rooms))
     return {
         "conditions": rows,
         "realistic_vs_ideal": with_holm(effects),
         "versus": with_holm(vs),
         "heldout": held,
+        "heldout_versus": with_holm(held_vs),
     }

@@ -161,7 +161,31 @@ def test_the_report_table_of_heldout_rooms_against_a_hand_count(ds):
     assert r13["seeds_useful_in_share"]["k"] == 1 and r13["seeds_useful_in_share"]["n"] == 2
     assert r13["pairs_useful"] == 0.75 and r13["rooms_useful_per_seed"] == [0.625, 0.75, 0.875]
     assert r20["seeds_useful_in_share"]["k"] == 0 and r20["pairs_useful"] == 0.0
+    assert [x["seeds_useful"] for x in r13["per_room"]] == [1.0, 0.5]
+    assert r13["per_room"][0]["room"] == str(d.room.values[0])
     want = float(np.median(d.collisions_per_100m.values[:, :2]))
     assert r13["collisions_per_100m"][0] == pytest.approx(want)
     text = heldout_markdown(rows)
     assert "| r: realistic, progress 20 | 1.3 m | 2 × 2 | 50 % [" in text
+
+
+def test_a_run_against_a_reference_on_the_rooms_both_evaluated(ds):
+    from dcsjax.stats import newcombe_interval
+    from experiments.report import formatting
+    from experiments.report.tables import heldout_versus
+
+    a, ref = ds.copy(deep=True), ds.isel(room=[0, 1]).copy(deep=True)  # ref lacks room 2
+    a["useful"] = (("seed", "room"), np.array([[True, True, False], [True, False, True]]))
+    ref["useful"] = (("seed", "room"), np.array([[False, False], [True, False]]))
+    la, lr = (
+        {"run": "a", "sonar": "realistic", "progress": 20},
+        {**{"run": "ref"}, **{"sonar": "realistic", "progress": 20}},
+    )
+    (row,) = heldout_versus((la, a), (lr, ref))  # only the 1.3 m rooms are common
+    assert row["min_gap"] == 1.3 and row["rooms"] == 2
+    # seeds useful in >= 90 % of the two rooms: a 1 of 2, ref 0 of 2
+    assert row["seeds_useful_in_share_difference"] == list(newcombe_interval(1, 2, 0, 2))
+    assert row["rooms_useful_per_seed_median_difference"][0] == pytest.approx(0.5)
+    assert "| a: realistic, progress 20 vs ref: realistic, progress 20 | 1.3 m | 2 |" in (
+        formatting.heldout_versus_markdown([row])
+    )
