@@ -310,11 +310,30 @@ def heldout(label: dict, ds, share: float = 0.9) -> list[dict]:
     pairs useful (no interval: the pairs of one seed are not independent), and the medians
     over seed-room pairs of the learned controllers' and the wanderer's collisions per 100 m,
     speed and coverage."""
+    import sim
+
+    crit = json.loads(ds.attrs["config"])["criterion"]
+    ratio = float(ds.attrs["coverage_ratio"])
+    shapes = {r["name"]: r["shapes"] for r in sim.family.heldout_rooms()}
     rows = []
     for g in sorted(set(np.asarray(ds.min_gap).tolist())):
         d = ds.where(ds.min_gap == g, drop=True)
         u = np.asarray(d.useful, bool)
         med = lambda v, d=d: float(np.nanmedian(np.asarray(d[v])))  # noqa: E731
+        per_room = u.mean(0)
+        names = [str(r) for r in d.room.values]
+        by_shape = {}
+        if all(n in shapes for n in names):  # rooms of the held-out set: their shapes
+            for sh in sim.family.SHAPES:
+                has = np.array([sh in shapes[n] for n in names])
+                if has.any():
+                    by_shape[sh] = {
+                        "rooms": int(has.sum()),
+                        "seeds_useful_with": float(per_room[has].mean()),
+                        "seeds_useful_without": float(per_room[~has].mean())
+                        if (~has).any()
+                        else None,
+                    }
         rows.append(
             {
                 "label": label,
@@ -329,6 +348,23 @@ def heldout(label: dict, ds, share: float = 0.9) -> list[dict]:
                     k: [med(k), med(f"wanderer_{k}")]
                     for k in ("collisions_per_100m", "speed", "mean_coverage")
                 },
+                # why seed-room pairs fail: too slow, too many collisions, too little coverage
+                "fails": {
+                    "speed": float((np.asarray(d.speed) < crit["speed"]).mean()),
+                    "collisions": float(
+                        (np.asarray(d.collisions_per_100m) > crit["collisions_per_100m"]).mean()
+                    ),
+                    "coverage": float(
+                        (
+                            np.asarray(d.mean_coverage)
+                            < ratio * np.asarray(d.wanderer_mean_coverage)
+                        ).mean()
+                    ),
+                },
+                "by_shape": by_shape,
+                "difficulty_correlation": float(np.corrcoef(d.difficulty.values, per_room)[0, 1])
+                if np.std(per_room) > 0 and np.std(d.difficulty.values) > 0
+                else None,
                 # per room: its name, its difficulty and the fraction of seeds useful in it
                 "per_room": [
                     {"room": str(r), "difficulty": float(dif), "seeds_useful": float(f)}

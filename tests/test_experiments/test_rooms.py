@@ -162,6 +162,15 @@ def test_the_report_table_of_heldout_rooms_against_a_hand_count(ds):
     assert r13["pairs_useful"] == 0.75 and r13["rooms_useful_per_seed"] == [0.625, 0.75, 0.875]
     assert r20["seeds_useful_in_share"]["k"] == 0 and r20["pairs_useful"] == 0.0
     assert [x["seeds_useful"] for x in r13["per_room"]] == [1.0, 0.5]
+    # why pairs fail, each against its own threshold (the rooms are not the held-out set's,
+    # so there is no breakdown by shape)
+    cfg = json.loads(d.attrs["config"])["criterion"]
+    sub = d.isel(room=[0, 1])
+    assert r13["fails"]["collisions"] == pytest.approx(
+        float((sub.collisions_per_100m.values > cfg["collisions_per_100m"]).mean())
+    )
+    assert r13["fails"]["speed"] == pytest.approx(float((sub.speed.values < cfg["speed"]).mean()))
+    assert r13["by_shape"] == {}
     assert r13["per_room"][0]["room"] == str(d.room.values[0])
     want = float(np.median(d.collisions_per_100m.values[:, :2]))
     assert r13["collisions_per_100m"][0] == pytest.approx(want)
