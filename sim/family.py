@@ -471,6 +471,27 @@ def training_rooms(family: Family, count: int) -> tuple[dict, ...]:
     return tuple(sample_room(family, seed, attempts=HELDOUT_ATTEMPTS) for seed in range(count))
 
 
+# [decision] validation rooms of a training family: its seeds from this offset on, beyond any
+# stack (run.train_rooms is at most 100,000), so tuning can score rooms no run trained in
+# without touching the held-out set
+VALIDATION_OFFSET = 1_000_000
+
+
+def validation_rooms(family: Family, count: int) -> list[dict]:
+    """``count`` rooms of ``family`` that no training stack holds (its seeds
+    ``VALIDATION_OFFSET`` onwards), each with its ``seed``: where to tune a setting trained
+    across the family. Refuses the held-out set's families."""
+    refuse_heldout(family, "validation")
+    check_int("validation_rooms: count", count, lo=1, hi=100_000)
+    return [
+        {
+            "seed": VALIDATION_OFFSET + i,
+            **sample_room(family, VALIDATION_OFFSET + i, attempts=HELDOUT_ATTEMPTS),
+        }
+        for i in range(count)
+    ]
+
+
 def room_stack(rooms, max_segments: int = DEFAULT_MAX_SEGMENTS, multiple: int = 8) -> World:
     """The rooms (dicts of :func:`sample_room`, or :class:`~sim.worlds.World` values) as one
     stacked :class:`~sim.worlds.World` with a leading room axis, each padded to the slots of

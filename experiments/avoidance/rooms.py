@@ -301,6 +301,13 @@ def main(argv=None) -> int:
     )
     ap.add_argument("run", help="a finished run directory")
     ap.add_argument("--gap", type=float, action="append", help="least gap(s); default all")
+    ap.add_argument(
+        "--validation",
+        default=None,
+        metavar="FAMILY",
+        help="instead of the held-out set: --rooms N validation rooms of this training family "
+        "(sim.family.validation_rooms: seeds no training stack holds), for tuning",
+    )
     ap.add_argument("--rooms", type=int, default=None, help="first N rooms per gap")
     ap.add_argument("--episodes", type=int, default=8)
     ap.add_argument("--steps", type=int, default=None, help="default run.eval_steps")
@@ -333,7 +340,12 @@ def main(argv=None) -> int:
             return 0
         gaps = a.gap or list(sim.family.HELDOUT_GAPS)
         rooms = []
-        for g in gaps:
+        if a.validation is not None:
+            if a.gap:
+                raise ConfigError("--validation rooms have their family's gap: leave out --gap")
+            fam = sim.family.load_family(a.validation)
+            rooms = sim.family.validation_rooms(fam, a.rooms or 20)
+        for g in [] if a.validation is not None else gaps:
             level = sim.family.heldout_rooms(g)
             rooms += level[: a.rooms] if a.rooms else level
         if a.save and load_rooms(a.run) is not None:  # a mismatch is refused before the work
@@ -357,8 +369,12 @@ def main(argv=None) -> int:
         from experiments.avoidance.summary import provenance
 
         rec = {"summary": rows, **{k: ds.attrs[k] for k in ("source", "episodes", "steps")}}
-        rec["rooms_per_gap"] = a.rooms or sim.family.HELDOUT_ROOMS
-        rec["heldout"] = sim.family.HELDOUT_VERSION
+        if a.validation is not None:
+            rec["validation"] = a.validation
+            rec["rooms"] = len(rooms)
+        else:
+            rec["rooms_per_gap"] = a.rooms or sim.family.HELDOUT_ROOMS
+            rec["heldout"] = sim.family.HELDOUT_VERSION
         rec["seconds"] = ds.attrs["seconds"]
         rec["devices"], rec["slots"] = ds.attrs["devices"], ds.attrs["slots"]
         rec["provenance"] = provenance(

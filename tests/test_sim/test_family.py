@@ -169,3 +169,14 @@ def test_heldout_names_are_reserved():
     with pytest.raises(ConfigError, match="held-out"):
         F.refuse_heldout(F.heldout_family(1.1))
     F.refuse_heldout(F.Family(name="train"))
+
+
+def test_validation_rooms_are_the_familys_rooms_that_no_stack_holds():
+    fam = F.load_family("train-v1")
+    val = F.validation_rooms(fam, 2)
+    assert [r["seed"] for r in val] == [F.VALIDATION_OFFSET, F.VALIDATION_OFFSET + 1]
+    assert val[0]["polygons"] == F.sample_room(fam, F.VALIDATION_OFFSET)["polygons"]
+    stack = F.training_rooms(fam, 3)
+    assert all(v["polygons"] != t["polygons"] for v in val for t in stack)
+    with pytest.raises(ConfigError, match="held-out"):
+        F.validation_rooms(F.heldout_family(1.1), 2)
