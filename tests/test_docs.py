@@ -186,3 +186,18 @@ def test_the_training_across_rooms_cost_is_its_stored_benchmark():
             "machine"
         ]["command"]
     )
+
+
+def test_the_family_runs_heldout_tables_are_its_stored_records():
+    import json
+
+    from experiments.report import heldout_markdown
+    from experiments.report.formatting import heldout_versus_markdown
+
+    rec = json.loads((ROOT / "results" / "rooms128" / "report.json").read_text())
+    vs = json.loads((ROOT / "results" / "rooms128" / "versus-best128r.json").read_text())
+    text = (ROOT / "docs" / "results.md").read_text()
+    assert heldout_markdown(rec["heldout"]) in text
+    assert heldout_versus_markdown(vs["heldout_versus"]) in text
+    assert [r["rooms"] for r in rec["heldout"]] == [100] * 4
+    assert [r["min_gap"] for r in rec["heldout"]] == [1.1, 1.3, 1.5, 2.0]
