@@ -401,8 +401,6 @@ def collisions_per_100m(totals: dict) -> np.ndarray:
     return 100.0 * np.asarray(totals["collisions"]).sum(-1) / np.maximum(dist, 1e-9)
 
 
-# --------------------------------------------------------------------------- the held-out set
-
 # --------------------------------------------------------------------------- training rooms
 
 FAMILY_KEYS = ("name", "width", "height", "obstacles", "shapes", "min_gap")
@@ -466,9 +464,16 @@ def load_family(spec: str) -> Family:
 def training_rooms(family: Family, count: int) -> tuple[dict, ...]:
     """Rooms ``0 … count − 1`` of ``family`` (:func:`sample_room`), refusing the held-out
     set's families; cached, since a run's configuration is resolved more than once."""
-    refuse_heldout(family)
-    check_int("training_rooms: count", count, lo=1, hi=100_000)
-    return tuple(sample_room(family, seed, attempts=HELDOUT_ATTEMPTS) for seed in range(count))
+    return tuple(_draw_rooms(family, count, 0, "training"))
+
+
+def _draw_rooms(family: Family, count: int, first: int, what: str) -> list[dict]:
+    """Rooms ``first … first + count − 1`` of ``family``, refusing the held-out set's."""
+    refuse_heldout(family, what)
+    check_int(f"{what}_rooms: count", count, lo=1, hi=100_000)
+    return [
+        sample_room(family, seed, attempts=HELDOUT_ATTEMPTS) for seed in range(first, first + count)
+    ]
 
 
 # [decision] validation rooms of a training family: its seeds from this offset on, beyond any
@@ -481,15 +486,8 @@ def validation_rooms(family: Family, count: int) -> list[dict]:
     """``count`` rooms of ``family`` that no training stack holds (its seeds
     ``VALIDATION_OFFSET`` onwards), each with its ``seed``: where to tune a setting trained
     across the family. Refuses the held-out set's families."""
-    refuse_heldout(family, "validation")
-    check_int("validation_rooms: count", count, lo=1, hi=100_000)
-    return [
-        {
-            "seed": VALIDATION_OFFSET + i,
-            **sample_room(family, VALIDATION_OFFSET + i, attempts=HELDOUT_ATTEMPTS),
-        }
-        for i in range(count)
-    ]
+    rooms = _draw_rooms(family, count, VALIDATION_OFFSET, "validation")
+    return [{"seed": VALIDATION_OFFSET + i, **r} for i, r in enumerate(rooms)]
 
 
 def room_stack(rooms, max_segments: int = DEFAULT_MAX_SEGMENTS, multiple: int = 8) -> World:
@@ -503,6 +501,8 @@ def room_stack(rooms, max_segments: int = DEFAULT_MAX_SEGMENTS, multiple: int = 
     slots = min(max_segments, -(-need // multiple) * multiple)
     return stack_worlds([fit_world(w, multiple=slots, max_segments=slots) for w in worlds])
 
+
+# --------------------------------------------------------------------------- the held-out set
 
 # [decision] the held-out benchmark, version 1: 100 rooms at each least gap, drawn from one
 # family that differs only in the gap. Its family names ("heldout-v1/gap1.1", ...) seed its

@@ -51,6 +51,11 @@ class World:
     def replace(self, **kw) -> World:
         return dataclasses.replace(self, **kw)
 
+    def select(self, index) -> World:
+        """The world(s) of a stack (:func:`stack_worlds`) at ``index`` along its leading axis:
+        one index, or one per row (traced values allowed: a gather)."""
+        return jax.tree.map(lambda x: x[index], self)
+
 
 # --------------------------------------------------------------------------- shapes (NumPy)
 

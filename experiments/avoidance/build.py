@@ -14,7 +14,6 @@ value: a new rules file or pre-training changes values only, never the compiled 
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
 import sim
@@ -109,7 +108,7 @@ def build_params(cfg: dict, check_only: bool = False, worlds: tuple | None = Non
         from sim.culling import check_cull_slots
 
         for i in range(rooms.walls.shape[0]):
-            one = sim_train.replace(world=jax.tree.map(lambda x, i=i: x[i], rooms))
+            one = sim_train.replace(world=rooms.select(i))
             try:
                 check_cull_slots(one, sim_config(rooms.max_segments, cull))
             except CullSlotsError as e:

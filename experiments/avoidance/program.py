@@ -90,12 +90,6 @@ def by_sharing(tree, shared, f_run, f_shared, prefix: str = ""):
     )
 
 
-def room_world(stack, index):
-    """The world(s) of ``stack`` (a :class:`sim.World` with a leading room axis) at
-    ``index`` (a room index, or one per run)."""
-    return jax.tree.map(lambda x: x[index], stack)
-
-
 def _walls_corner(world):
     """The lower-left corner ``(x, y)`` of a world's valid wall segments."""
     pts = jnp.where(world.valid[:, None, None], world.walls, jnp.inf)
@@ -192,9 +186,8 @@ class Program:
             p_sim = p["sim_train"]
             if self.st.train_rooms:  # the first segment's room (the worlds stream)
                 kw = jax.random.fold_in(key, streams.RUN_STREAMS["worlds"])
-                kd, _ = streams.segment_keys(kw[None], jnp.zeros((1,), jnp.int32))
-                room = self._draw_room(kd)[0]
-                p_sim = p_sim.replace(world=room_world(p["rooms"], room))
+                room = self.draw_room(kw, 0)
+                p_sim = p_sim.replace(world=p["rooms"].select(room))
             c = fresh_carry(self.env, k, agent, p_sim, self.st.trials)
             if self.st.train_rooms:
                 # the room's walls ride in the carry: gathered from the stack only when the
@@ -207,10 +200,11 @@ class Program:
 
         return jax.vmap(one, in_axes=(0, self.axes(params)))(seed_keys, params)
 
-    def _draw_room(self, keys):
-        """A room index per key (``keys[R, 2]``), uniform over the stack's rooms."""
-        w = self.st.train_rooms
-        return jax.vmap(lambda k: jax.random.randint(k, (), 0, w, jnp.int32))(keys)
+    def draw_room(self, worlds_key, segment):
+        """The room of one run's training segment ``segment``, uniform over the stack's rooms,
+        from the run's ``worlds`` stream (:func:`streams.segment_keys`)."""
+        k_draw, _ = streams.segment_keys(worlds_key, segment)
+        return jax.random.randint(k_draw, (), 0, self.st.train_rooms, jnp.int32)
 
     # ---- one chunk of loop iterations over all seeds -------------------------------------------
 
@@ -284,8 +278,14 @@ class Program:
                 # at that room's start (env.reset) instead of orienting where it is
                 seg, at_end = jnp.divmod(trial, self.st.room_trials)
                 switch = done & active & (at_end == 0)
-                k_draw, k_reset = streams.segment_keys(c["worlds_key"], seg)
-                room = jnp.where(switch, self._draw_room(k_draw), c["room"])
+                # the draws, in a compacted pass over the runs whose segment ended (a few per
+                # step), not on every run's step
+                room = apply_where(
+                    lambda _, kw, j: self.draw_room(kw, j),
+                    switch,
+                    c["room"],
+                    (c["worlds_key"], seg),
+                )
                 moved = room != c["room"]
                 # the robots that move skip the orientation pass (their transition is
                 # replaced by the reset; ``done`` masks what they report in the accumulators)
@@ -293,16 +293,17 @@ class Program:
                 p_run = p_sim.replace(world=c["world"])
                 new_sim, cinfo = env.advance(k_env, k_or, sim_in, u, p_run, params_axis=w_ax)
 
-                def reset(_, key, r, p):
-                    w = room_world(stack, r)
-                    return env.reset(key, p.replace(world=w))[1], w
+                def reset(_, kw, j, r, p):
+                    w = stack.select(r)
+                    _, k_reset = streams.segment_keys(kw, j)
+                    return env.reset(k_reset, p.replace(world=w))[1], w
 
                 new_sim, world = apply_where(
                     reset,
                     moved,
                     (new_sim, c["world"]),
-                    (k_reset, room, p_sim),
-                    arg_axes=(0, 0, s_ax),
+                    (c["worlds_key"], seg, room, p_sim),
+                    arg_axes=(0, 0, 0, s_ax),
                 )
             else:
                 new_sim, cinfo = env.advance(k_env, k_or, c["sim"], u, p_sim, params_axis=s_ax)

@@ -32,7 +32,6 @@ from dcsjax.validation import ConfigError, check_int, check_real
 from experiments.avoidance import streams
 from experiments.avoidance.datasets import load_agents
 from experiments.avoidance.evaluation import meets_criterion, per_run_params, pooled
-from experiments.avoidance.program import room_world
 
 TOTALS = ("distance", "collisions", "steps", "coverage", "gyration", "turning_s")
 COVERAGE_RATIO = 0.5  # [decision] useful needs coverage >= this x the wanderer's
@@ -82,7 +81,7 @@ def evaluate_rooms(
     t0 = time.perf_counter()
     stack = sim.family.room_stack(rooms)  # every room in the same slots: one program
     for m in range(len(rooms)):
-        world = room_world(stack, m)
+        world = stack.select(m)
         p = base.replace(world=world)
         poses = sim.free_poses(world, episodes, seed=cfg["evaluation"]["pose_seed"])
         keys = streams.episode_keys(keys_all, m, episodes)
@@ -147,13 +146,7 @@ def save_rooms(ds, run_dir) -> Path:
 
     old = load_rooms(run_dir)
     if old is not None:
-        for k in ("episodes", "steps", "coverage_ratio"):
-            if old.attrs[k] != ds.attrs[k]:
-                raise ConfigError(
-                    f"{Path(run_dir) / HELDOUT_NAME}.npz holds rooms evaluated with {k} = "
-                    f"{old.attrs[k]}, this evaluation has {ds.attrs[k]}: evaluate with the "
-                    "same settings, or move the stored file away"
-                )
+        refuse_other_settings(old, run_dir, **{k: ds.attrs[k] for k in MERGE_KEYS})
         if old.sizes["seed"] != ds.sizes["seed"]:
             raise ConfigError(
                 f"{Path(run_dir) / HELDOUT_NAME}.npz holds {old.sizes['seed']} seeds, this "
@@ -169,6 +162,21 @@ def save_rooms(ds, run_dir) -> Path:
     path = Path(run_dir) / HELDOUT_NAME
     R.save_arrays(path, arrays, {"attrs": attrs, "dims": dims})
     return path.with_suffix(".npz")
+
+
+MERGE_KEYS = ("episodes", "steps", "coverage_ratio")  # what stored rooms must share
+
+
+def refuse_other_settings(stored, run_dir, **settings) -> None:
+    """Raise :class:`ConfigError` when the stored dataset ``stored`` was evaluated with other
+    ``settings`` (of :data:`MERGE_KEYS`; ``None`` values are not compared)."""
+    for k, v in settings.items():
+        if v is not None and stored.attrs[k] != v:
+            raise ConfigError(
+                f"{Path(run_dir) / HELDOUT_NAME}.npz holds rooms evaluated with {k} = "
+                f"{stored.attrs[k]}, this evaluation has {v}: evaluate with the same settings, "
+                "or move the stored file away"
+            )
 
 
 def load_rooms(run_dir):
@@ -194,13 +202,18 @@ def load_rooms(run_dir):
     return xr.Dataset(data, coords=coords, attrs=meta["attrs"])
 
 
+def levels(ds):
+    """``(least gap, the rooms of that gap)`` of a seed x room dataset, by increasing gap."""
+    for g in sorted(set(np.asarray(ds.min_gap).tolist())):
+        yield g, ds.where(ds.min_gap == g, drop=True)
+
+
 def rooms_summary(ds, share: float = 0.9) -> list[dict]:
     """Per least gap: the fraction of seed-room pairs useful, the fraction of seeds useful in
     at least ``share`` of the rooms, and medians over rooms of the learned controllers' and
     the wanderer's collisions per 100 m, speed and coverage."""
     rows = []
-    for g in sorted(set(np.asarray(ds.min_gap).tolist())):
-        d = ds.where(ds.min_gap == g, drop=True)
+    for g, d in levels(ds):
         useful = np.asarray(d.useful, bool)
         per_seed = useful.mean(1)
 
@@ -348,14 +361,9 @@ def main(argv=None) -> int:
         for g in [] if a.validation is not None else gaps:
             level = sim.family.heldout_rooms(g)
             rooms += level[: a.rooms] if a.rooms else level
-        if a.save and load_rooms(a.run) is not None:  # a mismatch is refused before the work
-            ds0 = load_rooms(a.run)
-            for k, v in (("episodes", a.episodes), ("steps", a.steps)):
-                if v is not None and ds0.attrs[k] != v:
-                    raise ConfigError(
-                        f"--save: {a.run}/{HELDOUT_NAME}.npz holds rooms evaluated with "
-                        f"{k} = {ds0.attrs[k]}, not {v}"
-                    )
+        stored = load_rooms(a.run) if a.save else None
+        if stored is not None:  # a mismatch is refused before the work, not after it
+            refuse_other_settings(stored, a.run, episodes=a.episodes, steps=a.steps)
         ds = evaluate_rooms(a.run, rooms, episodes=a.episodes, steps=a.steps)
         if a.save:
             print(f"stored {save_rooms(ds, a.run)}")

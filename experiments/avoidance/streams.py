@@ -104,13 +104,11 @@ def episode_keys(stream_keys, index, n_episodes: int):
     return jax.vmap(one)(stream_keys)
 
 
-def segment_keys(worlds_keys, segment):
-    """Per run, the room draw's and the reset's keys of training segment ``segment[R]``
-    (``worlds_keys[R, 2]``: the runs' ``worlds`` stream): ``([R, 2], [R, 2])``."""
-    k = jax.vmap(jax.random.fold_in)(worlds_keys, segment)
-    return jax.vmap(lambda x: jax.random.fold_in(x, 0))(k), jax.vmap(
-        lambda x: jax.random.fold_in(x, 1)
-    )(k)
+def segment_keys(worlds_key, segment):
+    """The room draw's and the reset's keys of one run's training segment ``segment``
+    (``worlds_key``: the run's ``worlds`` stream); ``vmap`` it over runs."""
+    k = jax.random.fold_in(worlds_key, segment)
+    return jax.random.fold_in(k, 0), jax.random.fold_in(k, 1)
 
 
 def reset_key(episode_key):

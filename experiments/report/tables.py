@@ -64,7 +64,7 @@ from dcsjax.stats import (
 )
 from dcsjax.validation import ConfigError
 from experiments.avoidance.datasets import load
-from experiments.avoidance.rooms import load_rooms
+from experiments.avoidance.rooms import levels, load_rooms, rooms_summary
 from experiments.avoidance.streams import SEEDS
 from experiments.avoidance.summary import TRAPPED_RUN
 
@@ -305,21 +305,20 @@ def pairs(conds: list[tuple[dict, object]], dim: str = "sonar", a="realistic", b
 
 def heldout(label: dict, ds, share: float = 0.9) -> list[dict]:
     """Per least gap of a run's held-out dataset (:func:`experiments.avoidance.rooms.load_rooms`,
-    seed x room): the seeds useful in at least ``share`` of the rooms (a fraction of seeds, so
-    a Wilson interval), each seed's share of rooms useful (quartiles over seeds), the seed-room
-    pairs useful (no interval: the pairs of one seed are not independent), and the medians
-    over seed-room pairs of the learned controllers' and the wanderer's collisions per 100 m,
-    speed and coverage."""
+    seed x room): :func:`~experiments.avoidance.rooms.rooms_summary`'s pairs useful (no
+    interval: the pairs of one seed are not independent) and medians over seed-room pairs,
+    learned beside the wanderer; the seeds useful in at least ``share`` of the rooms (a
+    fraction of seeds, so a Wilson interval) and each seed's share of rooms useful (quartiles
+    over seeds); why pairs fail; the seeds useful with and without each shape; and how a
+    room's fraction of seeds useful follows its difficulty."""
     import sim
 
     crit = json.loads(ds.attrs["config"])["criterion"]
     ratio = float(ds.attrs["coverage_ratio"])
     shapes = {r["name"]: r["shapes"] for r in sim.family.heldout_rooms()}
     rows = []
-    for g in sorted(set(np.asarray(ds.min_gap).tolist())):
-        d = ds.where(ds.min_gap == g, drop=True)
+    for (g, d), summ in zip(levels(ds), rooms_summary(ds, share)):
         u = np.asarray(d.useful, bool)
-        med = lambda v, d=d: float(np.nanmedian(np.asarray(d[v])))  # noqa: E731
         per_room = u.mean(0)
         names = [str(r) for r in d.room.values]
         by_shape = {}
@@ -343,11 +342,13 @@ def heldout(label: dict, ds, share: float = 0.9) -> list[dict]:
                 "share": share,
                 "seeds_useful_in_share": _frac(u.mean(1) >= share),
                 "rooms_useful_per_seed": _q(u.mean(1)),
-                "pairs_useful": float(u.mean()),
-                **{
-                    k: [med(k), med(f"wanderer_{k}")]
-                    for k in ("collisions_per_100m", "speed", "mean_coverage")
-                },
+                "pairs_useful": summ["pairs_useful"],
+                "collisions_per_100m": [
+                    summ["collisions_per_100m"],
+                    summ["wanderer_collisions_per_100m"],
+                ],
+                "speed": [summ["speed"], summ["wanderer_speed"]],
+                "mean_coverage": [summ["coverage"], summ["wanderer_coverage"]],
                 # why seed-room pairs fail: too slow, too many collisions, too little coverage
                 "fails": {
                     "speed": float((np.asarray(d.speed) < crit["speed"]).mean()),
@@ -368,7 +369,7 @@ def heldout(label: dict, ds, share: float = 0.9) -> list[dict]:
                 # per room: its name, its difficulty and the fraction of seeds useful in it
                 "per_room": [
                     {"room": str(r), "difficulty": float(dif), "seeds_useful": float(f)}
-                    for r, dif, f in zip(d.room.values, d.difficulty.values, u.mean(0))
+                    for r, dif, f in zip(d.room.values, d.difficulty.values, per_room)
                 ],
             }
         )
@@ -381,10 +382,12 @@ def heldout_versus(a: tuple[dict, object], ref: tuple[dict, object], share: floa
     rooms (Newcombe) and of each seed's share of rooms useful (median difference, bootstrap
     interval; Mann-Whitney p)."""
     (la, da), (lr, dr) = a, ref
-    common = [r for r in da.room.values.tolist() if r in set(dr.room.values.tolist())]
+    theirs = set(dr.room.values.tolist())
+    common = [r for r in da.room.values.tolist() if r in theirs]
+    gaps = np.asarray(da.min_gap.sel(room=common)).tolist()
     rows = []
-    for g in sorted(set(np.asarray(da.sel(room=common).min_gap).tolist())):
-        rooms = [r for r in common if float(da.min_gap.sel(room=r)) == g]
+    for g in sorted(set(gaps)):
+        rooms = [r for r, gr in zip(common, gaps) if gr == g]
         ua = np.asarray(da.useful.sel(room=rooms), bool).mean(1)
         ur = np.asarray(dr.useful.sel(room=rooms), bool).mean(1)
         rows.append(
@@ -438,21 +441,23 @@ def record(
             versus(c, ref, **goal) for c in conds if c[0] != ref[0] and size(c[1]) == size(ref[1])
         ]
     # the held-out rooms a run stores (python -m experiments.avoidance.rooms RUN --save)
-    held = []
-    for path in dict.fromkeys(Path(p) for p in paths):
+    stored = {}  # path -> (label, seed x room dataset), each loaded once
+    for path in dict.fromkeys(Path(p) for p in [*paths, *([versus_path] if versus_path else [])]):
         ds = load_rooms(path)
         if ds is not None:
-            label = label_of(path.name, json.loads(ds.attrs["config"]))
-            held += heldout(label, ds)
+            stored[path] = (label_of(path.name, json.loads(ds.attrs["config"])), ds)
+    held = [
+        row
+        for path in dict.fromkeys(map(Path, paths))
+        if path in stored
+        for row in heldout(*stored[path])
+    ]
     held_vs = []
-    ref_rooms = None if versus_path is None else load_rooms(Path(versus_path))
-    if ref_rooms is not None:
-        ref_label = label_of(Path(versus_path).name, json.loads(ref_rooms.attrs["config"]))
-        for path in dict.fromkeys(Path(p) for p in paths):
-            ds = load_rooms(path)
-            if ds is not None and path.resolve() != Path(versus_path).resolve():
-                label = label_of(path.name, json.loads(ds.attrs["config"]))
-                held_vs += heldout_versus((label, ds), (ref_label, ref_rooms))
+    ref = None if versus_path is None else stored.get(Path(versus_path))
+    if ref is not None:
+        for path in dict.fromkeys(map(Path, paths)):
+            if path in stored and path.resolve() != Path(versus_path).resolve():
+                held_vs += heldout_versus(stored[path], ref)
     return {
         "conditions": rows,
         "realistic_vs_ideal": with_holm(effects),

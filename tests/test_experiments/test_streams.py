@@ -78,7 +78,7 @@ def other_streams(runs) -> dict[str, set]:
     )
     # training across rooms: segment j's room draw and its reset (which splits its key)
     w = S.stream(runs, "worlds")
-    segs = [S.segment_keys(w, np.full(N_RUNS, j, np.int32)) for j in range(200)]
+    segs = [jax.vmap(S.segment_keys)(w, np.full(N_RUNS, j, np.int32)) for j in range(200)]
     fam["worlds"] = as_set(split_all(np.stack([d for d, _ in segs]), 2)) | as_set(
         split_all(np.stack([r for _, r in segs]), 2)
     )

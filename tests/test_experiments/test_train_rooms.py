@@ -66,10 +66,12 @@ def test_a_run_changes_room_only_at_a_segment_end_and_starts_there(tiny_setup):
     c = prog.init(s2.run_keys, s2.params)
     wkeys = streams.stream(s2.run_keys, "worlds")
     n = len(wkeys)
-    # the room each segment draws, per run (segments 0 ... 40)
-    draws = np.stack(
+    # the room each segment draws, per run (segments 0 ... 40), as the stream table says:
+    # uniform over the two rooms from fold_in(fold_in(worlds, j), 0)
+    rand = jax.random
+    draws = np.array(
         [
-            np.asarray(prog._draw_room(streams.segment_keys(wkeys, np.full(n, j, np.int32))[0]))
+            [int(rand.randint(rand.fold_in(rand.fold_in(k, j), 0), (), 0, 2)) for k in wkeys]
             for j in range(41)
         ]
     )
@@ -79,7 +81,7 @@ def test_a_run_changes_room_only_at_a_segment_end_and_starts_there(tiny_setup):
     @jax.jit
     def readings_in(room, pose):  # the clipped noise-free readings in the run's room
         def one(r, q):
-            p = p_sim.replace(world=jax.tree.map(lambda x: x[r], stack))
+            p = p_sim.replace(world=stack.select(r))
             return jax.numpy.clip(sim.sonar_distances(q, p), p.x_min, p.x_max)
 
         return jax.vmap(one)(room, pose)
