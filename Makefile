@@ -30,13 +30,14 @@ dcs-demo: $(VENV)/.installed
 # A larger stack for XLA's compiler (a deep compile once segfaulted on the default 8 MB).
 # Two pytest workers (pytest-xdist), each test file on one worker so that its module
 # fixtures are built once: most tests are bound by XLA's single-threaded compiler, so two
-# workers use both cores of the CI machine (TEST_WORKERS=0: one process).
+# workers use both cores of the CI machine (TEST_WORKERS=0: one process). The files run
+# longest first (tests/conftest.py, SLOW_FIRST), not in pytest-xdist's order (most tests first).
 TEST_WORKERS ?= 2
 test: $(VENV)/.installed-test
 	$(BIN)/python -m ruff check .
 	$(BIN)/python -m ruff format --check .
 	ulimit -s unlimited 2>/dev/null || ulimit -s 65536 2>/dev/null || true; \
-	$(BIN)/python -m pytest -q --durations=15 -n $(TEST_WORKERS) --dist loadfile
+	$(BIN)/python -m pytest -q --durations=15 -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 lint: $(VENV)/.installed-test
 	$(BIN)/python -m ruff check .

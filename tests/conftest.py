@@ -46,6 +46,39 @@ def pytest_unconfigure(config):
         shutil.rmtree(path, ignore_errors=True)
 
 
+# The test files that take longest, longest first (worker-seconds of a whole `make test` on the
+# 2-core AMD EPYC, from `pytest --junitxml`): `make test` runs the files in this order, each
+# file on one worker (`--dist loadfile --no-loadscope-reorder`), so the two workers start on
+# the two longest files and the short ones fill in at the end. pytest-xdist's own order (files
+# with the most tests first) left the notebooks and the sweep, few tests and the longest
+# files, for last, and one worker idle for minutes while the other finished them. A stale
+# entry only costs time; files not listed run after these, in pytest's order.
+SLOW_FIRST = (
+    "tests/test_experiments/test_sweep.py",  # 768 s
+    "tests/test_notebooks.py",  # 753 s
+    "tests/test_experiments/test_avoidance.py",  # 310 s
+    "tests/test_sim/test_sim_dynamics.py",  # 273 s
+    "tests/test_experiments/test_reliability.py",  # 272 s
+    "tests/test_experiments/test_rooms.py",  # 212 s
+    "tests/test_sim/test_gymnax_env.py",  # 206 s
+    "tests/test_experiments/test_evaluation.py",  # 164 s
+    "tests/test_layers.py",  # 140 s
+    "tests/test_experiments/test_early_stop.py",  # 140 s
+    "tests/test_experiments/test_bench_train.py",  # 137 s
+    "tests/test_experiments/test_train_rooms.py",  # 136 s
+    "tests/test_experiments/test_prior_knowledge.py",  # 133 s
+    "tests/test_sim/test_sim_orient.py",  # 119 s
+    "tests/test_dcsjax/test_reinforce.py",  # 112 s
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """Order the files by :data:`SLOW_FIRST` (a stable sort: a file's tests stay together and
+    in their order)."""
+    rank = {path: i for i, path in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], len(rank)))
+
+
 # the tiny run: the command line's options and the configuration keys it sets
 TINY_SIZE = {"seeds": 2, "trials": 6, "chunk_steps": 60, "eval_steps": 40}
 TINY_SETS = ("controller.n_max=12",)

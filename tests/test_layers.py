@@ -353,7 +353,9 @@ def test_installed_package_runs_outside_the_checkout(tmp_path):
     where = run(py, "-c", "import experiments.avoidance as A, sim; print(A.__file__, sim.__file__)")
     assert str(ROOT) not in where and str(_site_packages(env)) in where, where
     small = ["--seeds", "2", "--trials", "3", "--chunk-steps", "60", "--eval-steps", "20"]
-    run(str(env / "bin" / "dcsjax-avoidance"), *small, "--no-plots", "--out", "run")
+    # no evaluations (only the training chunk to compile): the installed copy is what is tested
+    no_eval = ["--eval-steps", "0", "--set", "evaluation.episodes=0"]
+    run(str(env / "bin" / "dcsjax-avoidance"), *small, *no_eval, "--no-plots", "--out", "run")
     assert (work / "run" / "results.npz").exists() and (work / "run" / "summary.json").exists()
     table = run(str(env / "bin" / "dcsjax-summarize"), "run")
     assert "| 2 × 3 |" in table

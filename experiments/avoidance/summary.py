@@ -228,7 +228,10 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
     lo, hi = wilson_interval(int(learned.sum()), n)
     dlo, dhi = wilson_interval(int(diverged.sum()), n)
     t_ok = ttc[ttc >= 0]
-    final = lambda name: float(np.median(arrays[name][idx, last])) if n_e else None  # noqa: E731
+
+    def final(name):  # None without per-chunk evaluations (run.eval_steps = 0: no eval_* arrays)
+        return float(np.median(arrays[name][idx, last])) if name in arrays else None
+
     summary = {
         "seeds": n,
         "trials": trials,

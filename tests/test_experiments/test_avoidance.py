@@ -250,16 +250,20 @@ def test_command_writes_a_loadable_dataset(tmp_path, capsys, tiny_args):
 def test_cpu_devices_option_splits_the_runs_and_refuses_conflicts(tmp_path, tiny_args):
     """``--cpu-devices 2`` starts JAX with two host devices, so the runs are split over them
     (the provenance lists both); a bad count or a conflicting XLA_FLAGS is one line, exit 2,
-    before anything is written."""
+    before anything is written. The run skips the evaluations (no per-chunk evaluation, no
+    final one): the split is what is tested, and each evaluation is another program for the
+    subprocess to compile on two devices."""
     import os
     import subprocess
     import sys
     from pathlib import Path
 
+    no_eval = ["--eval-steps", "0", "--set", "evaluation.episodes=0", "--no-plots"]
+
     def cli(*args, flags=""):
         env = {**os.environ, "XLA_FLAGS": flags}
         return subprocess.run(
-            [sys.executable, "-m", "experiments.avoidance", *tiny_args, "--no-plots", *args],
+            [sys.executable, "-m", "experiments.avoidance", *tiny_args, *no_eval, *args],
             capture_output=True,
             text=True,
             env=env,
@@ -271,6 +275,9 @@ def test_cpu_devices_option_splits_the_runs_and_refuses_conflicts(tmp_path, tiny
     assert r.returncode == 0, r.stderr
     prov = json.loads((tmp_path / "two" / "config.json").read_text())["provenance"]
     assert len(prov["devices"]) == 2 and all("cpu" in d.lower() for d in prov["devices"])
+    # without per-chunk evaluations the summary has no evaluation medians (it once failed)
+    summary = json.loads((tmp_path / "two" / "summary.json").read_text())
+    assert summary["final_eval_speed_median"] is None and summary["trials"] == 6
     for args, flags, msg in [
         (["--cpu-devices", "0"], "", "--cpu-devices = 0 is out of range"),
         (["--cpu-devices", "2"], "--xla_force_host_platform_device_count=3", "conflicts"),

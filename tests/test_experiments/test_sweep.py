@@ -2,8 +2,9 @@
 
 One small sweep (2 × 2 grid × 6 seeds = 24 runs) is computed once; every other way of running
 the same sweep — split in parts, split for memory, sharded over 4 CPU devices, two
-``jax.distributed`` processes — must reproduce it bit for bit, and each grid point must equal
-a plain ``experiments.avoidance`` run with that configuration.
+``jax.distributed`` processes — must reproduce it bit for bit (its training records, and its
+evaluations where they run them too), and each grid point must equal a plain
+``experiments.avoidance`` run with that configuration.
 
 Batches of at least 6 runs per device are used throughout: XLA's CPU code for very small
 batches can round the last bit of an update differently (see docs/reliability.md).
@@ -32,7 +33,13 @@ from experiments.sweep import cli as S
 ROOT = Path(__file__).resolve().parents[2]
 BASE = ["--seeds", "6", "--trials", "12", "--chunk-steps", "200", "--eval-steps", "30"]
 GRID = ["--grid", "beta_mu=1e-4,3e-4", "--grid", "sonar=realistic,ideal"]
-VARS = ("collided", "steps", "td_error", "reinforcement", "units", "eval_speed", "learned")
+TRAIN_VARS = ("collided", "steps", "td_error", "reinforcement", "units")
+VARS = (*TRAIN_VARS, "eval_speed", "learned")
+# Some ways of running the sweep skip its evaluations (no per-chunk evaluation, no final one):
+# they must reproduce the training records, which do not depend on the evaluations, and each
+# evaluation is another program to compile. The parts, the plain run and the four devices
+# reproduce the evaluations too.
+NO_EVAL = ["--eval-steps", "0", "--set", "evaluation.episodes=0"]
 
 
 def _sweep(out, *extra):
@@ -40,8 +47,8 @@ def _sweep(out, *extra):
     assert rc == 0
 
 
-def _equal(a, b):
-    for v in VARS:
+def _equal(a, b, variables=VARS):
+    for v in variables:
         x, y = np.asarray(a[v]), np.asarray(b[v])
         assert x.shape == y.shape, v
         assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), v
@@ -90,9 +97,9 @@ def test_parts_and_memory_split_reproduce_the_whole_sweep(full, tmp_path, capsys
     _sweep(out, "--part", "1/2")
     _equal(A.load(out), full)
     capsys.readouterr()
-    _sweep(tmp_path / "mem", "--max-memory", "0.0025")
+    _sweep(tmp_path / "mem", "--max-memory", "0.0025", *NO_EVAL)
     assert "split into 2 programs" in capsys.readouterr().out
-    _equal(A.load(tmp_path / "mem"), full)
+    _equal(A.load(tmp_path / "mem"), full, TRAIN_VARS)
 
 
 def test_sweep_resume_after_a_stop(full, tmp_path):
@@ -147,7 +154,7 @@ def test_two_jax_distributed_processes_merge_to_the_whole_sweep(full, tmp_path):
         subprocess.Popen(
             cmd
             + [str(out), "--distributed", "--coordinator", f"localhost:{port}"]
-            + ["--num-processes", "2", "--process-id", str(i)],
+            + ["--num-processes", "2", "--process-id", str(i), *NO_EVAL],
             env=_subprocess_env(),
             cwd=ROOT,
             stdout=subprocess.PIPE,
@@ -160,7 +167,7 @@ def test_two_jax_distributed_processes_merge_to_the_whole_sweep(full, tmp_path):
         _, err = p.communicate(timeout=900)
         assert p.returncode == 0, err[-2000:]
     assert sorted(d.name for d in out.iterdir()) == ["part-0-of-2", "part-1-of-2"]
-    _equal(A.load(out), full)
+    _equal(A.load(out), full, TRAIN_VARS)
 
 
 def test_changing_grid_values_does_not_recompile(full, tmp_path):
