@@ -137,13 +137,18 @@ def read_config(out) -> dict:
     return with_defaults(data["config"])
 
 
-def load_agents(out):
+def load_agents(out, initial: bool = False):
     """``(config, agents)``: the configuration and every seed's trained controller (an
-    ``AgentState`` with a leading seed axis, host arrays) from the run's checkpoint."""
+    ``AgentState`` with a leading seed axis, host arrays) from the run's checkpoint;
+    ``initial``: the controllers the seeds *started* from, before any learning (eq. 16's rule,
+    a rules file or the pre-trained network: ``controller.init``), from the run's
+    configuration alone."""
     from experiments.avoidance.setup import resolve
 
     s = resolve(read_config(out), n_devices=1)
     template = jax.device_get(s.program.init(s.run_keys, s.params))
+    if initial:
+        return s.config, template["agent"]
     carry, _ = R.load_checkpoint(Path(out) / "checkpoint", template)
     return s.config, carry["agent"]
 

@@ -118,7 +118,8 @@ def evaluate_rooms(
             ),
         },
         attrs={
-            "source": str(source),
+            # a run directory, or controllers given as (config, agents)
+            "source": "(config, agents)" if isinstance(source, tuple) else str(source),
             "episodes": episodes,
             "steps": n_steps,
             "coverage_ratio": coverage_ratio,
@@ -340,6 +341,12 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--plot", default=None, help="a PNG of seed 0 and the wanderer in one room per gap"
     )
+    ap.add_argument(
+        "--initial",
+        action="store_true",
+        help="the controllers the run's seeds started from (eq. 16, a rules file or the "
+        "pre-trained network), before any learning, instead of the trained ones",
+    )
     a = ap.parse_args(argv)
     try:
         if a.cpu_devices is not None:
@@ -361,14 +368,20 @@ def main(argv=None) -> int:
         for g in [] if a.validation is not None else gaps:
             level = sim.family.heldout_rooms(g)
             rooms += level[: a.rooms] if a.rooms else level
+        if a.initial and (a.save or a.plot):
+            raise ConfigError(
+                "--initial evaluates the controllers before learning: leave out --save and "
+                "--plot (they hold and draw the trained ones)"
+            )
         stored = load_rooms(a.run) if a.save else None
         if stored is not None:  # a mismatch is refused before the work, not after it
             refuse_other_settings(stored, a.run, episodes=a.episodes, steps=a.steps)
-        ds = evaluate_rooms(a.run, rooms, episodes=a.episodes, steps=a.steps)
+        source = load_agents(a.run, initial=True) if a.initial else a.run
+        ds = evaluate_rooms(source, rooms, episodes=a.episodes, steps=a.steps)
         if a.save:
             print(f"stored {save_rooms(ds, a.run)}")
     except ConfigError as e:
-        print(f"error: {e}")
+        print(f"error: {e}", file=sys.stderr)
         return 2
     rows = rooms_summary(ds)
     for r in rows:
@@ -377,6 +390,8 @@ def main(argv=None) -> int:
         from experiments.avoidance.summary import provenance
 
         rec = {"summary": rows, **{k: ds.attrs[k] for k in ("source", "episodes", "steps")}}
+        if a.initial:  # the controllers before learning, of the run's configuration
+            rec["source"], rec["initial"] = a.run, True
         if a.validation is not None:
             rec["validation"] = a.validation
             rec["rooms"] = len(rooms)

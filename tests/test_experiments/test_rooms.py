@@ -198,3 +198,34 @@ def test_a_run_against_a_reference_on_the_rooms_both_evaluated(ds):
     assert "| a: realistic, progress 20 vs ref: realistic, progress 20 | 1.3 m | 2 |" in (
         formatting.heldout_versus_markdown([row])
     )
+
+
+def test_the_controllers_before_learning_come_from_the_runs_configuration(tmp_path, tiny_config):
+    """``load_agents(RUN, initial=True)`` (``rooms RUN --initial``) needs only the run's
+    configuration: eq. 16 starts every seed from one rule, the shipped rules file from its 9
+    rules."""
+    from experiments.avoidance import rules_path
+    from experiments.avoidance.datasets import load_agents
+
+    n_rules = len(json.loads(rules_path("labmate").read_text()))
+    for init, sets, units in (
+        ("eq16", (), 1),
+        ("rules", ("controller.init=rules", f"controller.rules={rules_path('labmate')}"), n_rules),
+    ):
+        run = tmp_path / init
+        run.mkdir()
+        (run / "config.json").write_text(json.dumps({"config": tiny_config(*sets)}))
+        cfg, agents = load_agents(run, initial=True)
+        assert cfg["controller"]["init"] == init
+        assert np.asarray(agents.net.n_units).tolist() == [units, units]
+        assert np.asarray(agents.step).tolist() == [0, 0]
+
+
+def test_an_error_of_the_rooms_command_is_one_line_on_stderr(tmp_path, capsys):
+    """``--initial`` (the controllers before learning) with ``--save`` (which stores trained
+    ones) is refused before any work, on stderr, naming both."""
+    from experiments.avoidance.rooms import main
+
+    assert main([str(tmp_path), "--initial", "--save"]) == 2
+    out = capsys.readouterr()
+    assert out.out == "" and out.err.startswith("error: --initial") and out.err.count("\n") == 1

@@ -152,3 +152,19 @@ def test_resolve_refuses_before_drawing_a_heldout_room():
 def test_resolve_keeps_the_program_of_one_world_when_off(tiny_config):
     s = resolve(tiny_config())
     assert s.static.train_rooms == 0 and "rooms" not in s.params
+
+
+def test_a_sweeps_grid_points_and_seeds_share_one_stack_of_rooms(tiny_config, tmp_path):
+    """In a sweep the stack is a leaf no grid point changes: it is passed once, with no run axis
+    (``Static.shared_params``), and equals the plain run's stack (nothing compiles here)."""
+    from experiments import sweep as SW
+
+    base = tiny_config("run.train_family=train-v1", "run.train_rooms=5", seeds=3)
+    plan = SW.make_plan(base, SW.parse_grid(["beta_mu=1e-4,3e-4"]), n_devices=1)
+    (job,) = SW.setups(plan, tmp_path)
+    shared = set(job.static.shared_params)
+    room_paths = {p for p in shared if p.startswith("['rooms']")}
+    assert {"['rooms'].walls"} <= room_paths and "['agent'].beta_mu" not in shared
+    want = family.room_stack(family.training_rooms(family.load_family("train-v1"), 5))
+    assert _equal(job.params["rooms"], want)  # one stack, not one per run
+    assert job.static.n_seeds == 6 and job.params["agent"].beta_mu.shape == (6,)
