@@ -6,7 +6,7 @@ DEMO_OUT ?= runs/demo
 # The paper's experiment at a small scale that finishes in a few minutes on 2 cores.
 DEMO_ARGS ?= --seeds 8 --trials 300 --chunk-steps 5000 --eval-steps 1000
 
-.PHONY: demo dcs-demo test lint clean
+.PHONY: demo dcs-demo test lint tables clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -38,6 +38,11 @@ test: $(VENV)/.installed-test
 	$(BIN)/python -m ruff format --check .
 	ulimit -s unlimited 2>/dev/null || ulimit -s 65536 2>/dev/null || true; \
 	$(BIN)/python -m pytest -q --durations=15 -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
+
+# The docs' tables generated from the archive results/ (experiments.report.archive): rewrite
+# the blocks that differ from their records (the test suite checks them).
+tables: $(VENV)/.installed
+	$(BIN)/python -m experiments.report.archive --write
 
 lint: $(VENV)/.installed-test
 	$(BIN)/python -m ruff check .

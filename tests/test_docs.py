@@ -201,3 +201,39 @@ def test_the_family_runs_heldout_tables_are_its_stored_records():
     assert heldout_versus_markdown(vs["heldout_versus"]) in text
     assert [r["rooms"] for r in rec["heldout"]] == [100] * 4
     assert [r["min_gap"] for r in rec["heldout"]] == [1.1, 1.3, 1.5, 2.0]
+
+
+def test_the_docs_generated_tables_equal_the_archive():
+    """Every block between ``<!-- generated: KEY -->`` and ``<!-- /generated -->`` in the README,
+    docs/ and results/README.md is its archive record rendered again (``make tables``), and
+    every table of ``results/tables.json`` is shown somewhere."""
+    from experiments.report.archive import check, doc_files
+
+    assert check(ROOT) == []
+    keys = "\n".join(p.read_text() for p in doc_files(ROOT))
+    for key in ("best128r", "rooms128/heldout", "heldout-v1-gap1.1", "ledger"):
+        assert f"<!-- generated: {key} -->" in keys
+
+
+def test_a_number_changed_by_hand_in_a_generated_table_fails_the_check(tmp_path, capsys):
+    """A copy of the repository's docs and archive with one digit of a generated table changed:
+    the check names the file and the block, exits 1, and ``--write`` puts the record back."""
+    import re
+    import shutil
+
+    from experiments.report import archive as AR
+
+    for d in ("docs", "results"):
+        shutil.copytree(ROOT / d, tmp_path / d)
+    shutil.copy(ROOT / "README.md", tmp_path / "README.md")
+    page = tmp_path / "docs" / "results.md"
+    text = page.read_text()
+    start = text.index("<!-- generated: rooms128 -->")
+    m = re.compile(r"\*\*(\d+) %").search(text, start)  # the bold headline: useful at the end
+    changed = text[: m.start(1)] + str(int(m.group(1)) + 1) + text[m.end(1) :]
+    page.write_text(changed)
+    assert AR.main(["--root", str(tmp_path)]) == 1
+    assert "differs from the archive: docs/results.md: rooms128" in capsys.readouterr().out
+    assert AR.main(["--root", str(tmp_path), "--write"]) == 0
+    assert page.read_text() == text
+    assert AR.main(["--root", str(tmp_path)]) == 0

@@ -18,7 +18,8 @@ What it offers
 * Multiple comparisons: :func:`holm` (family-wise error) and :func:`benjamini_hochberg` (false
   discovery rate), for p-values of any shape.
 * Planning: :func:`seeds_needed` and :func:`power` for a two-sample t test or two proportions.
-* Learning curves: :func:`moving_average`, :func:`quantile_band`, :func:`learning_curve_band`.
+* Learning curves: :func:`moving_average`, :func:`quantile_band`, :func:`learning_curve_band`;
+  :func:`lasting_start` (a run's final streak of passing checks).
 * :func:`iqm`, the interquartile mean.
 
 Every resampling function takes ``seed`` (an ``int`` or a ``numpy.random.Generator``); the same
@@ -52,7 +53,7 @@ Layout
 
 from dcsjax.stats.base import Estimate, TestResult
 from dcsjax.stats.bootstrap import bootstrap_ci, difference_ci, iqm
-from dcsjax.stats.curves import learning_curve_band, moving_average, quantile_band
+from dcsjax.stats.curves import lasting_start, learning_curve_band, moving_average, quantile_band
 from dcsjax.stats.multiple_testing import benjamini_hochberg, holm
 from dcsjax.stats.planning import power, seeds_needed
 from dcsjax.stats.rates import (
@@ -73,6 +74,7 @@ __all__ = [
     "difference_ci",
     "holm",
     "iqm",
+    "lasting_start",
     "learning_curve_band",
     "mann_whitney",
     "moving_average",

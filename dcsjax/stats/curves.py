@@ -1,5 +1,6 @@
 """Learning curves over seeds: :func:`moving_average`, :func:`quantile_band` and
-:func:`learning_curve_band` (NaN-aware, so diverged seeds drop out visibly)."""
+:func:`learning_curve_band` (NaN-aware, so diverged seeds drop out visibly), and
+:func:`lasting_start` (where a run's final streak of passing checks starts)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import numpy as np
 from dcsjax.stats.base import as_numbers
 from dcsjax.validation import ConfigError, check_int, check_real
 
-__all__ = ["learning_curve_band", "moving_average", "quantile_band"]
+__all__ = ["lasting_start", "learning_curve_band", "moving_average", "quantile_band"]
 
 
 def moving_average(x: np.ndarray, window: int, axis: int = -1) -> np.ndarray:
@@ -66,3 +67,23 @@ def learning_curve_band(
         "band": quantile_band(ma, qs, axis=axis_seed),
         "n": np.sum(np.isfinite(ma), axis=axis_seed),
     }
+
+
+def lasting_start(passes, valid=None, at_least: int = 3) -> np.ndarray:
+    """Where each run's lasting pass starts: ``passes`` and ``valid`` are ``(run, check)``
+    (``valid``: the checks that count, e.g. not those after the run had finished; default all).
+    A run has a lasting pass when its last ``at_least`` or more valid checks all pass; the
+    result is the index of the first check of that final streak, -1 for a run without one
+    (``at_least = 1``: the streak may be the last valid check alone)."""
+    at_least = check_int("at_least", at_least, lo=1)
+    p = np.asarray(passes, bool)
+    if p.ndim != 2:
+        raise ConfigError(f"passes must be (run, check); got shape {p.shape}")
+    v = np.ones_like(p) if valid is None else np.asarray(valid, bool)
+    if v.shape != p.shape:
+        raise ConfigError(f"valid has shape {v.shape}: expected that of passes {p.shape}")
+    # the final streak: this valid check and every later valid one pass
+    streak = np.flip(np.cumprod(np.flip(p | ~v, 1), 1), 1).astype(bool) & v
+    length = streak.sum(1)  # the streak is a suffix of the valid checks
+    first = np.where(streak.any(1), streak.argmax(1), -1)
+    return np.where(length >= at_least, first, -1)

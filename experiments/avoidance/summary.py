@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from dcsjax.results import pad_last_axis
-from dcsjax.stats import wilson_interval
+from dcsjax.stats import lasting_start, wilson_interval
 from experiments.avoidance.program import EVAL_VARS, TRIAL_VARS
 
 VAR_ATTRS = {
@@ -54,6 +54,11 @@ FINAL_COORDS = ("condition", "episode", "bound")
 # a seed is trapped after a run of >= TRAPPED_RUN trials of <= 2 steps in a row (trapped_runs);
 # the summary, the report and the compare table count the same [decision]
 TRAPPED_RUN = 20
+# [decision] a lasting pass: the last LASTING_CHECKS (or more) periodic checks of a seed all meet
+# the criterion. One passing last check is too little: a check of a few episodes is a noisy
+# verdict (two disjoint sets of K episodes agree on a seed 65 % of the time at K = 1 and 82 % at
+# K = 16; evaluation.episodes in config.py). The report's --lasting-checks changes it.
+LASTING_CHECKS = 3
 
 
 def final_arrays(run: dict, cfg: dict, arrays: dict, dims: dict, summary: dict) -> None:
@@ -127,11 +132,13 @@ def _check_arrays(c, evals, at, keep, arrays: dict, dims: dict, summary: dict) -
     arrays["check"] = np.arange(n_checks)
     dims["check"] = ["check"]
     meets = arrays["check_meets"].astype(bool)
-    # a lasting pass: this kept check and every later kept one meet the criterion
-    lasting = np.flip(np.cumprod(np.flip(meets | ~kept, 1), 1), 1).astype(bool) & kept
     idx = np.arange(n)
-    for name, m in (("first", meets), ("lasting", lasting)):
-        j = np.where(m.any(1), m.argmax(1), -1)
+    # a lasting pass: the last LASTING_CHECKS or more kept checks all meet the criterion
+    starts = {
+        "first": np.where(meets.any(1), meets.argmax(1), -1),
+        "lasting": lasting_start(meets, kept, LASTING_CHECKS),
+    }
+    for name, j in starts.items():
         arrays[f"trials_to_{name}_check"] = np.where(j >= 0, arrays["check_trials"][idx, j], -1)
     stopped = np.asarray(c["frozen"], bool) if "frozen" in c else np.zeros(n, bool)
     arrays["stopped_early"] = stopped
@@ -149,6 +156,7 @@ def _check_arrays(c, evals, at, keep, arrays: dict, dims: dict, summary: dict) -
         "number": n_checks,
         "fraction_met_at_a_check": float((arrays["trials_to_first_check"] >= 0).mean()),
         "trials_to_first_check_quartiles": quartiles(arrays["trials_to_first_check"]),
+        "lasting_checks": LASTING_CHECKS,
         "fraction_lasting": float((arrays["trials_to_lasting_check"] >= 0).mean()),
         "trials_to_lasting_check_quartiles": quartiles(arrays["trials_to_lasting_check"]),
         "fraction_stopped_early": k_stop / n,

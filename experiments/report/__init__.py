@@ -25,6 +25,12 @@ Modules
     two-column table), :func:`checks_markdown`,
     :func:`interim_markdown`, and the cells' formats (:func:`pct`, :func:`name`,
     :func:`pick_checks`).
+:mod:`~experiments.report.archive`
+    The archive ``results/``: a run's small record and the ledger of root seeds
+    (:func:`~experiments.report.archive.archive_run`, ``--archive``), and the docs' tables
+    generated from it (``python -m experiments.report.archive [--write]``, ``make tables``).
+:mod:`~experiments.report.drawing`
+    The report's figure: the conditions' threshold profiles (``--profiles PNG``).
 :mod:`~experiments.report.unfinished`
     Runs and sweeps that have not finished: :func:`interim`, from their checkpoints.
 :mod:`~experiments.report.compare`
@@ -54,6 +60,7 @@ from experiments.report.formatting import (
 from experiments.report.tables import (
     GOAL_COLLISIONS,
     GOAL_SPEED,
+    LASTING_CHECKS,
     TRAPPED_RUN,
     collision_cost,
     conditions,
@@ -70,6 +77,7 @@ from experiments.report.unfinished import interim
 __all__ = [
     "GOAL_COLLISIONS",
     "GOAL_SPEED",
+    "LASTING_CHECKS",
     "TRAPPED_RUN",
     "checks_markdown",
     "collision_cost",
@@ -94,11 +102,13 @@ def report(
     goal_speed: float = GOAL_SPEED,
     goal_collisions: float = GOAL_COLLISIONS,
     checks: int = 0,
+    lasting_checks: int = LASTING_CHECKS,
 ) -> tuple[str, dict]:
     """The Markdown report and its JSON record (:func:`record`) for the runs and sweeps in
     ``paths``; ``versus_path``: a run (one condition) every other condition is compared with;
-    ``checks``: the periodic checks printed per condition (the record holds them all)."""
-    rec = record(paths, versus_path, goal_speed, goal_collisions)
+    ``checks``: the periodic checks printed per condition (the record holds them all);
+    ``lasting_checks``: the passing checks at the end that make a lasting pass."""
+    rec = record(paths, versus_path, goal_speed, goal_collisions, lasting_checks)
     text = markdown(
         rec["conditions"],
         rec["realistic_vs_ideal"],

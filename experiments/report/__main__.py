@@ -6,6 +6,8 @@ point of a sweep) from the final evaluation, and realistic vs idealized sonar as
     python -m experiments.report runs/prior_rules runs/prior_pre --versus runs/best128r
     python -m experiments.report runs/g96 --checks 10   # and the periodic checks
     python -m experiments.report runs/g96 --interim     # a sweep still running
+    python -m experiments.report runs/best128r --archive best128r --use confirmation \
+        --what "the best setting, realistic sonar"      # results/best128r/ and the ledger
 """
 
 from __future__ import annotations
@@ -20,10 +22,12 @@ from dcsjax.validation import ConfigError, check_int, check_real
 from experiments.report import (
     GOAL_COLLISIONS,
     GOAL_SPEED,
+    LASTING_CHECKS,
     interim,
     interim_markdown,
     report,
 )
+from experiments.report.archive import USES, archive_run
 
 
 def main(argv=None) -> int:
@@ -60,17 +64,53 @@ def main(argv=None) -> int:
         "to the last; default 0: none)",
     )
     ap.add_argument(
+        "--profiles",
+        type=Path,
+        metavar="PNG",
+        help="also draw the conditions' threshold profiles (the fraction useful over the speed "
+        "and the collision threshold) into this file",
+    )
+    ap.add_argument(
+        "--lasting-checks",
+        type=int,
+        default=LASTING_CHECKS,
+        metavar="K",
+        help="a lasting pass: the last K periodic checks or more all meet the criterion "
+        f"(default {LASTING_CHECKS})",
+    )
+    ap.add_argument(
         "--interim",
         action="store_true",
         help="report runs and sweeps that have not finished (still running, or stopped to be "
         "resumed) from their checkpoints: trials done and the periodic checks so far "
         "(up to --checks of them per condition, 10 if not given)",
     )
+    ap.add_argument(
+        "--archive",
+        metavar="NAME",
+        help="store the run's record in ARCHIVE/NAME/ (its config.json and summary.json, this "
+        "report's JSON) and enter it in ARCHIVE/ledger.json (one run; needs --use and --what)",
+    )
+    ap.add_argument("--use", choices=list(USES), help="the run's use, for the ledger")
+    ap.add_argument("--what", help="what the run is, in a line, for the ledger")
+    ap.add_argument(
+        "--archive-dir",
+        type=Path,
+        default=Path("results"),
+        metavar="ARCHIVE",
+        help="the archive (default results/)",
+    )
     args = ap.parse_args(argv)
     try:
+        if args.archive is not None:
+            if len(args.runs) != 1 or args.interim:
+                raise ConfigError("--archive stores one finished run: give one, without --interim")
+            if not args.use or not args.what:
+                raise ConfigError("--archive needs --use and --what (the ledger's entry)")
         check_real("--goal-speed", args.goal_speed, lo=0.0, hi=10.0)
         check_real("--goal-collisions", args.goal_collisions, lo=0.0, hi=1e6)
         check_int("--checks", args.checks, lo=0, hi=100_000)
+        check_int("--lasting-checks", args.lasting_checks, lo=1, hi=100_000)
         if args.interim:
             if args.versus is not None:
                 raise ConfigError("--versus compares final evaluations: not with --interim")
@@ -78,7 +118,12 @@ def main(argv=None) -> int:
             text, record = interim_markdown(rows, args.checks or 10), {"interim": rows}
         else:
             text, record = report(
-                args.runs, args.versus, args.goal_speed, args.goal_collisions, args.checks
+                args.runs,
+                args.versus,
+                args.goal_speed,
+                args.goal_collisions,
+                args.checks,
+                args.lasting_checks,
             )
     except (ConfigError, ResultsError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -93,6 +138,27 @@ def main(argv=None) -> int:
     print(text)
     if args.json:
         args.json.write_text(json.dumps(record, indent=2) + "\n")
+    if args.profiles is not None and record.get("conditions"):
+        from experiments.report.drawing import write_profiles
+
+        print(f"threshold profiles: {write_profiles(record['conditions'], args.profiles)}")
+    if args.archive is not None:
+        try:
+            warnings = archive_run(
+                args.runs[0],
+                args.archive,
+                record,
+                use=args.use,
+                what=args.what,
+                archive=args.archive_dir,
+            )
+        except ConfigError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        for w in warnings:
+            print(w, file=sys.stderr)
+        where = args.archive_dir
+        print(f"archived in {where / args.archive}/ and {where / 'ledger.json'}")
     return 0
 
 

@@ -37,6 +37,12 @@ def _final(x: np.ndarray) -> np.ndarray:
     return x[np.arange(x.shape[0]), last]
 
 
+def _final_median(ds, name: str) -> float:
+    """The median over seeds of the last per-chunk evaluation; NaN for a run without them
+    (``run.eval_steps = 0``)."""
+    return float(np.median(_final(ds[name].values))) if name in ds else float("nan")
+
+
 def stats_of(path: Path) -> dict:
     """The seed statistics of the run in ``path`` (see the module docstring)."""
     path = Path(path)
@@ -63,8 +69,8 @@ def stats_of(path: Path) -> dict:
         "diverged": (div.mean(), wilson_interval(int(div.sum()), n)),
         "units": (float(np.median(ds.final_units.values)), int(ds.final_units.values.max())),
         "trapped": int((ds.max_trapped_run.values >= TRAPPED_RUN).sum()),
-        "speed": float(np.median(_final(ds.eval_speed.values))),
-        "coll100": float(np.median(_final(ds.eval_collisions_per_100m.values))),
+        "speed": _final_median(ds, "eval_speed"),
+        "coll100": _final_median(ds, "eval_collisions_per_100m"),
         "coll_last": float(np.median(coll_last)),
         "train_speed_first_last": (
             float(np.nanmedian(np.nanmean(ds.speed.values[:, :last], axis=1))),
@@ -113,7 +119,7 @@ def table(rows: list[dict]) -> str:
                 _pct(r["diverged"]),
                 f"{r['units'][0]:.0f}/{r['units'][1]}",
                 str(r["trapped"]),
-                f"{r['speed']:.2f} m/s, {r['coll100']:.1f}",
+                "—" if np.isnan(r["speed"]) else f"{r['speed']:.2f} m/s, {r['coll100']:.1f}",
                 f"{r['coll_last']:.3f}",
                 f"{s0:.2f} → {s1:.2f} m/s",
                 f"{r['wall'] / 60:.1f} min",

@@ -68,6 +68,42 @@ def _quartiles(q, fmt="{:,.0f}") -> str:
     return "—" if q is None else " / ".join(fmt.format(x) for x in q)
 
 
+# the thresholds of the profiles the report's table shows (the record holds all of them)
+PROFILE_COLUMNS = {
+    "speed": (0.1, 0.2, 0.3, 0.4),
+    "collisions_per_100m": (1.0, 2.0, 5.0, 10.0, 20.0),
+}
+
+
+def profiles_markdown(rows: list[dict]) -> str:
+    """The rows' threshold profiles (:func:`experiments.report.tables.profiles`) at a few
+    thresholds each, as one table; "" when no row has them."""
+    rows = [r for r in rows if "profiles" in r]
+    if not rows:
+        return ""
+    head = ["condition"]
+    head += [f"≥ {t:g} m/s" for t in PROFILE_COLUMNS["speed"]]
+    head += [f"≤ {t:g} / 100 m" for t in PROFILE_COLUMNS["collisions_per_100m"]]
+    body = []
+    for r in rows:
+        cells = [name(r)]
+        for key, ts in PROFILE_COLUMNS.items():
+            p = r["profiles"][key]
+            at = dict(zip(p["threshold"], p["fraction"]))
+            cells += [f"{100 * at[t]:.0f} %" if t in at else "—" for t in ts]
+        body.append(cells)
+    return markdown_table(head, body)
+
+
+def _last_k(row: dict) -> str:
+    """What the row's lasting pass is. Records written before ``lasting_checks`` existed have
+    none: their lasting pass was a final streak of any length, the last check alone included."""
+    k = row.get("lasting_checks", 1)
+    if k > 1:
+        return f"the last {k} checks or more all pass"
+    return "any final streak of passing checks"
+
+
 def condition_card(row: dict, title: str, column: str = "value") -> str:
     """One condition of :func:`experiments.report.tables.record` as a two-column Markdown
     table (the headline tables of ``docs/results.md`` are these cards of the stored records):
@@ -79,7 +115,7 @@ def condition_card(row: dict, title: str, column: str = "value") -> str:
     lines = [
         ("**useful at the end** (≥ 0.2 m/s, ≤ 5 / 100 m)", f"**{pct(row['useful_at_end'])}**"),
         (
-            "useful at the end *and* a lasting pass at the periodic checks",
+            f"useful at the end *and* a lasting pass at the periodic checks ({_last_k(row)})",
             pct(row["useful_and_lasting"]) if "useful_and_lasting" in row else "—",
         ),
         (
@@ -258,7 +294,9 @@ def markdown(
         "learned at end (mean action)",
         "sampled actions",
         "useful at end",
-        "lasting check; trials to it (q25/median/q75)",
+        "lasting check"
+        + "".join({f" ({_last_k(r)})": 0 for r in rows if "lasting" in r})
+        + "; trials to it (q25/median/q75)",
         "speed m/s, median [IQR]",
         "collisions / 100 m, median [IQR]",
         "wanderer: speed, collisions / 100 m",
@@ -294,7 +332,11 @@ def markdown(
                 f"{t['speed'][1]:.2f}, {t['collisions_per_100m'][1]:.1f}",
             ]
         )
-    text = markdown_table(head, body)
+    text = (
+        "*Primary metric*: useful at the end (below), and on held-out rooms the seeds useful in "
+        "≥ 90 % of a least gap's rooms; differences of these fractions carry Newcombe "
+        "intervals. Every p-value is secondary and Holm-adjusted over its own table.\n\n"
+    ) + markdown_table(head, body)
     g = rows[0]["goal"] if rows else {"speed": GOAL_SPEED, "collisions_per_100m": GOAL_COLLISIONS}
     text += (
         f"\n\n*Useful*: mean action, test world, >= {g['speed']:g} m/s and <= "
@@ -322,6 +364,13 @@ def markdown(
         ],
         cost,
     )
+    table = profiles_markdown(rows)
+    if table:
+        text += (
+            "\n\n*Threshold profiles*: the fraction of seeds useful at the end when the speed "
+            "threshold moves (collisions at the goal's) and when the collision threshold moves "
+            "(speed at the goal's):\n\n" + table
+        )
     table = checks_markdown(rows, checks)
     if table:
         text += "\n\n*Periodic checks* (mean action, test world, the seeds still training):\n\n"

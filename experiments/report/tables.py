@@ -4,7 +4,8 @@ statistic computed by :mod:`dcsjax.stats` (rendered by :mod:`experiments.report.
 
 Per condition, over its seeds: the fraction **learned at the end** (final evaluation, mean
 action, test world; 95 % Wilson interval) and with sampled actions; the fraction whose periodic
-checks ended in a **lasting** pass (every check from some trial on met the criterion) and the
+checks ended in a **lasting** pass (the last ``lasting_checks`` checks or more, 3 unless the
+report is told otherwise, all met the criterion) and the
 quartiles of that trial count, when the run made checks; the final evaluation's speed and
 collisions per 100 m (median and quartiles over seeds, mean action, test world); the hand-coded
 wanderer under the same protocol (same episodes); the fractions diverged and trapped (a run of
@@ -15,6 +16,13 @@ records' speed and collisions per 100 m over the last 10 % of trials.
 controller drives at least ``goal_speed`` (0.2 m/s) with at most ``goal_collisions`` (5)
 collisions per 100 m in the test world on the final evaluation; *and lasting*: useful at the
 end and its periodic checks ended in a lasting pass.
+
+**Threshold profiles** (like rliable's performance profiles; :func:`profiles`): the fraction of
+seeds useful at the end as a curve over the speed threshold (``SPEED_THRESHOLDS``, 0.1-0.4
+m/s, collisions at the goal's) and over the collision threshold (``COLLISION_THRESHOLDS``,
+1-20 per 100 m, speed at the goal's), with pointwise Wilson bands
+(:func:`dcsjax.stats.threshold_profile`): a verdict that holds only at the goal's two numbers
+shows as a cliff there.
 
 **The cost of learning** (what a real robot pays): per seed, the training collisions over the
 whole run, and until its first passing check (seeds that never passed one are counted over the
@@ -56,17 +64,19 @@ import numpy as np
 from dcsjax.stats import (
     difference_ci,
     holm,
+    lasting_start,
     mann_whitney,
     newcombe_interval,
     probability_of_improvement,
     seeds_needed,
+    threshold_profile,
     wilson_interval,
 )
 from dcsjax.validation import ConfigError
 from experiments.avoidance.datasets import load
 from experiments.avoidance.rooms import levels, load_rooms, rooms_summary
 from experiments.avoidance.streams import SEEDS
-from experiments.avoidance.summary import TRAPPED_RUN
+from experiments.avoidance.summary import LASTING_CHECKS, TRAPPED_RUN
 
 # the science issue's goal: a useful policy, faster than the criterion's 0.1 m/s
 GOAL_SPEED = 0.2  # m/s, mean action, test world, final evaluation
@@ -131,6 +141,38 @@ def _q(x: np.ndarray) -> list[float] | None:
     return np.percentile(x, [25, 50, 75]).tolist() if x.size else None
 
 
+# [decision] the one named primary metric of every experiment the report reads, and the
+# comparison its claim rests on; every p-value of the report is secondary, Holm-adjusted over
+# its own table (with_holm)
+PRIMARY = {
+    "test_world": "useful_at_end: the fraction of seeds whose final mean-action controller is "
+    "useful in the test world; a difference of two such fractions with its 95 % Newcombe "
+    "interval",
+    "heldout": "the fraction of seeds useful in >= 90 % of the held-out rooms of a least gap; "
+    "a difference with its 95 % Newcombe interval",
+}
+
+# [decision] the thresholds of the profiles: speeds from the paper's criterion (0.1 m/s) to about
+# the best setting's speed, collisions from well inside the goal to the wanderer's range
+SPEED_THRESHOLDS = tuple(round(0.1 + 0.025 * i, 3) for i in range(13))  # 0.1 ... 0.4 m/s
+COLLISION_THRESHOLDS = (1.0, 2.0, 3.0, 4.0, 5.0, 7.5, 10.0, 15.0, 20.0)  # per 100 m
+
+
+def profiles(
+    ds, goal_speed: float = GOAL_SPEED, goal_collisions: float = GOAL_COLLISIONS
+) -> dict[str, dict]:
+    """The fraction of seeds useful at the end over each threshold, the other at the goal's
+    (see the module docstring): ``{"speed": profile, "collisions_per_100m": profile}``, each
+    :func:`dcsjax.stats.threshold_profile`'s arrays as lists."""
+    sp = ds["final_speed"].sel(condition="test_mean").values
+    c = ds["final_collisions_per_100m"].sel(condition="test_mean").values
+    with np.errstate(invalid="ignore"):
+        by_speed = threshold_profile(sp, SPEED_THRESHOLDS, also=c <= goal_collisions)
+        by_coll = threshold_profile(c, COLLISION_THRESHOLDS, at_least=False, also=sp >= goal_speed)
+    as_lists = lambda p: {k: [float(x) for x in v] for k, v in p.items()}  # noqa: E731
+    return {"speed": as_lists(by_speed), "collisions_per_100m": as_lists(by_coll)}
+
+
 def useful(ds, goal_speed: float = GOAL_SPEED, goal_collisions: float = GOAL_COLLISIONS):
     """Per seed: the final mean-action controller is useful in the test world (see the module
     docstring)."""
@@ -153,9 +195,15 @@ def collision_cost(ds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def row(
-    label: dict, ds, goal_speed: float = GOAL_SPEED, goal_collisions: float = GOAL_COLLISIONS
+    label: dict,
+    ds,
+    goal_speed: float = GOAL_SPEED,
+    goal_collisions: float = GOAL_COLLISIONS,
+    lasting_checks: int = LASTING_CHECKS,
 ) -> dict:
-    """The statistics of one condition (see the module docstring)."""
+    """The statistics of one condition (see the module docstring). The lasting pass is
+    computed here from the periodic checks (``check_meets``, ``check_trials``) with
+    ``lasting_checks``, whatever the run's own summary used."""
     fs = ds["final_speed"]
     fc = ds["final_collisions_per_100m"]
     n_trials = ds.sizes["trial"]
@@ -189,12 +237,16 @@ def row(
     good = useful(ds, goal_speed, goal_collisions)
     out["goal"] = {"speed": goal_speed, "collisions_per_100m": goal_collisions}
     out["useful_at_end"] = _frac(good)
+    out["profiles"] = profiles(ds, goal_speed, goal_collisions)
     total, upto, passed = collision_cost(ds)
     out["collisions_total"] = _q(total)
     out["collisions_to_first_check"] = _q(upto[passed]) if passed.any() else None
     out["first_check_passed"] = _frac(passed)
-    if "trials_to_lasting_check" in ds:
-        t = ds["trials_to_lasting_check"].values
+    if "check_meets" in ds:
+        at = ds["check_trials"].values
+        j = lasting_start(ds["check_meets"].values.astype(bool), at >= 0, lasting_checks)
+        t = np.where(j >= 0, at[np.arange(at.shape[0]), np.maximum(j, 0)], -1)
+        out["lasting_checks"] = lasting_checks
         out["lasting"] = _frac(t >= 0)
         out["trials_to_lasting_check"] = _q(np.where(t >= 0, t, np.nan))
         out["useful_and_lasting"] = _frac(good & (t >= 0))
@@ -412,6 +464,7 @@ def record(
     versus_path: Path | None = None,
     goal_speed: float = GOAL_SPEED,
     goal_collisions: float = GOAL_COLLISIONS,
+    lasting_checks: int = LASTING_CHECKS,
 ) -> dict:
     """The report's JSON record for the runs and sweeps in ``paths``: ``conditions`` (a
     :func:`row` each), ``realistic_vs_ideal`` (an :func:`effect` per :func:`pairs` pair) and
@@ -430,7 +483,7 @@ def record(
         ref = ref_conds[0]
         if all(Path(p).resolve() != Path(versus_path).resolve() for p in paths):
             conds = [ref, *conds]
-    rows = [row(label, ds, **goal) for label, ds in conds]
+    rows = [row(label, ds, **goal, lasting_checks=lasting_checks) for label, ds in conds]
     effects = [effect(a, b, **goal) for a, b in pairs(conds)]
     vs = []
     if ref is not None:
@@ -459,6 +512,7 @@ def record(
             if path in stored and path.resolve() != Path(versus_path).resolve():
                 held_vs += heldout_versus(stored[path], ref)
     return {
+        "primary": PRIMARY,
         "conditions": rows,
         "realistic_vs_ideal": with_holm(effects),
         "versus": with_holm(vs),

@@ -636,3 +636,30 @@ def test_threshold_profile_against_a_hand_count():
     np.testing.assert_allclose(low["fraction"], [1 / 3, 2 / 3, 2 / 3])
     with pytest.raises(ConfigError, match="also"):
         threshold_profile(speed, [0.1], also=[True])
+
+
+def test_lasting_start_is_the_final_streak_of_passing_checks():
+    """Hand-worked: the first check of the final streak of passing valid checks, when the streak
+    holds at least ``at_least`` of them; invalid checks (after a run finished) do not count."""
+    from dcsjax.stats import lasting_start
+
+    passes = np.array(
+        [
+            [0, 1, 1, 1, 1],  # a streak of 4
+            [1, 1, 0, 1, 1],  # a streak of 2
+            [1, 1, 1, 1, 0],  # the last check fails
+            [0, 1, 1, 1, 0],  # the last check is invalid: a streak of 3
+            [1, 1, 1, 1, 1],  # all 5
+        ],
+        bool,
+    )
+    valid = np.ones_like(passes)
+    valid[3, 4] = False
+    assert lasting_start(passes, valid, 3).tolist() == [1, -1, -1, 1, 0]
+    assert lasting_start(passes, valid, 1).tolist() == [1, 3, -1, 1, 0]
+    assert lasting_start(passes, valid, 5).tolist() == [-1, -1, -1, -1, 0]
+    assert lasting_start(passes).tolist() == [1, -1, -1, -1, 0]  # every check valid
+    with pytest.raises(ConfigError, match="at_least"):
+        lasting_start(passes, valid, 0)
+    with pytest.raises(ConfigError, match="valid has shape"):
+        lasting_start(passes, valid[:, :2])

@@ -76,7 +76,10 @@ def test_early_stop_freezes_each_seed_at_its_first_passing_check():
         units = ds.units.values[s]
         assert np.all(units[first[s] :] == units[first[s]])  # no growth once stopped
     checks = json.loads(ds.attrs["summary"])["checks"]
-    assert checks["fraction_stopped_early"] == 1.0 and checks["fraction_lasting"] == 1.0
+    # every check meets this criterion: a seed's pass lasts when it had 3 checks or more
+    kept = (ds.check_trials.values >= 0).sum(1)
+    assert checks["fraction_stopped_early"] == 1.0 and checks["lasting_checks"] == 3
+    assert checks["fraction_lasting"] == pytest.approx((kept >= 3).mean())
     # freezing a seed changes a value of the carry, not its placement: each chunk function
     # compiled once (a committed `frozen` flag was another cache entry, a second compile)
     prog = get_program(static_of(json.loads(ds.attrs["config"])))
@@ -105,8 +108,9 @@ def test_first_and_lasting_checks_against_a_hand_computation():
     carry = {"frozen": np.array([False, True, False])}
     _check_arrays(carry, evals, at, keep, arrays, dims, summary)
     np.testing.assert_array_equal(arrays["trials_to_first_check"], [20, 10, 50])
-    # seed 0 passes at its last check only; seed 2's last counted check passes
-    np.testing.assert_array_equal(arrays["trials_to_lasting_check"], [40, 10, 50])
+    # a lasting pass needs the last 3 counted checks to pass: only seed 1's do (seed 0 passes
+    # at its last check only; seed 2 at its last counted one only)
+    np.testing.assert_array_equal(arrays["trials_to_lasting_check"], [-1, 10, -1])
     np.testing.assert_array_equal(arrays["check_trials"][2], [10, 20, 50, -1])
     assert not arrays["check_meets"][2, 3]
     assert summary["checks"]["fraction_stopped_early"] == pytest.approx(1 / 3)

@@ -13,6 +13,9 @@ from experiments.avoidance.evaluation import CONDITIONS
 from experiments.report import formatting as RM
 from experiments.report import tables
 
+PASS_FROM = np.array([9, 2, 4, 6])  # the check from which each made-up seed passes
+CHECK_VARS = ["check_trials", "check_meets", "check_speed", "check_collisions_per_100m"]
+
 
 def _dataset(learned, c100, trapped_run=(0, 0, 0, 0), trials=10):
     n = len(learned)
@@ -40,7 +43,12 @@ def _dataset(learned, c100, trapped_run=(0, 0, 0, 0), trials=10):
             "collided": (("seed", "trial"), collided),
             "steps": (("seed", "trial"), np.full((n, trials), 100.0, np.float32)),
             "speed": (("seed", "trial"), np.full((n, trials), 0.1, np.float32)),
-            "trials_to_lasting_check": (("seed",), np.array([-1, 300, 500, 700])),
+            # nine periodic checks after trials 100, 200, ..., 900; seed 0 never passes, seeds
+            # 1, 2, 3 pass from the checks after trials 300, 500 and 700 on (7, 5 and 3 checks)
+            "check_trials": (("seed", "check"), np.tile(100 * np.arange(1, 10), (n, 1))),
+            "check_meets": (("seed", "check"), np.arange(9)[None] >= PASS_FROM[:n, None]),
+            "check_speed": (("seed", "check"), np.full((n, 9), 0.3)),
+            "check_collisions_per_100m": (("seed", "check"), np.full((n, 9), 1.0)),
         },
         coords={"seed": np.arange(n), "trial": np.arange(trials), "condition": names},
     )
@@ -60,6 +68,13 @@ def test_a_conditions_row_against_a_hand_computation():
     assert r["train_last10"]["speed"] == pytest.approx([0.1, 0.1, 0.1])
     assert r["train_last10"]["collisions_per_100m"] == [0.0, 25.0, 50.0]
     assert r["lasting"]["k"] == 3 and r["trials_to_lasting_check"] == [400.0, 500.0, 600.0]
+    assert r["lasting_checks"] == 3
+    # the last 5 checks or more: seeds 1 and 2; the last 8 or more: none
+    r5 = tables.row({"run": "x", "sonar": "realistic", "progress": 0.0}, ds, lasting_checks=5)
+    assert r5["lasting"]["k"] == 2 and r5["trials_to_lasting_check"] == [350.0, 400.0, 450.0]
+    r8 = tables.row({"run": "x", "sonar": "realistic", "progress": 0.0}, ds, lasting_checks=8)
+    assert r8["lasting"]["k"] == 0 and r8["trials_to_lasting_check"] is None
+    assert "the last 5 checks or more all pass" in RM.condition_card(r5, "x")
 
 
 def test_realistic_vs_ideal_effect_and_pairing():
@@ -83,6 +98,8 @@ def test_realistic_vs_ideal_effect_and_pairing():
     text = RP.markdown([tables.row(*a), tables.row(*b)], [e])
     assert "r: realistic, progress 5" in text and "+50 points" in text and "+75 points" in text
     assert "| r vs i: realistic vs ideal, progress 5 |" in text
+    # the report names its primary metric first
+    assert text.startswith("*Primary metric*: useful at the end")
     one = RP.pct({"fraction": 1 / 256, "wilson95": list(wilson_interval(1, 256))})
     assert one == "0.4 % [0.1, 2.2]"
 
@@ -157,7 +174,7 @@ def test_the_report_compares_only_runs_of_the_references_size(tmp_path, monkeypa
 
 
 def test_the_periodic_checks_against_a_hand_computation():
-    ds = _dataset([True, True, False, False], [1.0, 2.0, 3.0, 9.0])
+    ds = _dataset([True, True, False, False], [1.0, 2.0, 3.0, 9.0]).drop_vars(CHECK_VARS)
     # three checks; seed 3 finished its trials before the last one (-1: not counted there)
     at = np.array([[100, 200, 300], [100, 200, 300], [120, 220, 300], [130, 230, -1]])
     ds["check_trials"] = (("seed", "check"), at)
@@ -365,3 +382,122 @@ def test_fraction_differences_use_newcombe_and_p_values_get_holm():
     rows = tables.with_holm([{"mann_whitney_p": p} for p in (0.01, 0.04, 0.03)])
     assert [r["mann_whitney_p_holm"] for r in rows] == pytest.approx([0.03, 0.06, 0.06])
     assert tables.with_holm([]) == []
+
+
+# ---- the archive: records, the ledger, generated blocks ---------------------------------------
+
+
+def _finished_run(path, root_seed=2):
+    """A run directory's own files, as a finished run writes them."""
+    import json
+
+    path.mkdir(parents=True)
+    cfg = {
+        "config": {"run": {"root_seed": root_seed, "seeds": 4, "trials": 10}},
+        "provenance": {"git_commit": "abc1234def", "machine": "x86_64", "command": "python -m …"},
+    }
+    (path / "config.json").write_text(json.dumps(cfg))
+    (path / "summary.json").write_text(json.dumps({"wall_seconds": 12.5}))
+    return path
+
+
+def test_archiving_a_run_writes_its_record_and_the_ledger_warns_on_a_tuning_seed(tmp_path):
+    import json
+
+    from experiments.report import archive as AR
+
+    arch = tmp_path / "results"
+    tune = _finished_run(tmp_path / "runs" / "tune", root_seed=1)
+    assert AR.archive_run(tune, "tune", {"x": 1}, use="tuning", what="t", archive=arch) == []
+    assert json.loads((arch / "tune" / "report.json").read_text()) == {"x": 1}
+    assert (arch / "tune" / "config.json").read_bytes() == (tune / "config.json").read_bytes()
+    conf = _finished_run(tmp_path / "runs" / "conf", root_seed=1)
+    (w,) = AR.archive_run(conf, "conf", {}, use="confirmation", what="c", archive=arch)
+    assert "root seed 1" in w and "tune" in w and "not a fresh root seed" in w
+    fresh = _finished_run(tmp_path / "runs" / "fresh", root_seed=3)
+    assert AR.archive_run(fresh, "fresh", {}, use="confirmation", what="f", archive=arch) == []
+    # archiving a name again replaces its entry
+    AR.archive_run(fresh, "fresh", {}, use="confirmation", what="f2", archive=arch)
+    ledger = AR.load_ledger(arch)
+    assert [e["name"] for e in ledger] == ["tune", "conf", "fresh"]
+    assert ledger[2]["what"] == "f2" and ledger[2]["wall_seconds"] == 12.5
+    assert ledger[0]["commit"] == "abc1234def" and ledger[0]["seeds"] == 4
+    table = AR.render(arch, {"render": "ledger"})
+    assert "| [tune](tune/) | t | 1 | tuning | 4 × 10 | abc1234 | 12 s |" in table
+    with pytest.raises(AR.ConfigError, match="--use = 'tuned': expected one of tuning"):
+        AR.archive_run(fresh, "x", {}, use="tuned", what="", archive=arch)
+    with pytest.raises(AR.ConfigError, match="has no config.json"):
+        AR.archive_run(tmp_path, "x", {}, use="tuning", what="", archive=arch)
+    assert not (arch / "x").exists()
+
+
+def test_the_report_command_archives_one_run_and_refuses_what_it_cannot(
+    tmp_path, monkeypatch, capsys
+):
+    from experiments.report import __main__ as cli
+
+    run = _finished_run(tmp_path / "run", root_seed=1)
+    monkeypatch.setattr(cli, "report", lambda *a, **k: ("the report", {"conditions": []}))
+    arch = tmp_path / "results"
+    argv = [str(run), "--archive", "r1", "--archive-dir", str(arch)]
+    assert cli.main([*argv, "--use", "tuning", "--what", "a run"]) == 0
+    assert (arch / "r1" / "report.json").exists()
+    capsys.readouterr()
+    assert cli.main([*argv, "--use", "tuning"]) == 2  # no --what
+    assert "needs --use and --what" in capsys.readouterr().err
+    assert cli.main([str(run), str(run), "--archive", "r2", "--use", "tuning", "--what", "x"]) == 2
+    assert "stores one finished run" in capsys.readouterr().err
+    argv2 = [str(run), "--archive", "r3", "--archive-dir", str(arch), "--use", "confirmation"]
+    assert cli.main([*argv2, "--what", "again"]) == 0
+    assert "lists for tuning (r1)" in capsys.readouterr().err
+
+
+def test_generated_blocks_are_found_and_bad_markers_are_refused(tmp_path):
+    from experiments.report import archive as AR
+
+    text = "a\n<!-- generated: k/1 -->\nold\nrows\n<!-- /generated -->\nb"
+    assert AR.blocks(text) == [("k/1", 2, 4)]
+    tables = {"k/1": {"render": "ledger"}}
+    (tmp_path / "ledger.json").write_text('{"entries": []}')
+    new, changed = AR.regenerate(text, tmp_path, tables)
+    assert changed == ["k/1"] and new.startswith("a\n<!-- generated: k/1 -->\n| record |")
+    assert new.endswith("<!-- /generated -->\nb")
+    assert AR.regenerate(new, tmp_path, tables) == (new, [])
+    for bad, msg in (
+        ("<!-- generated: a -->\nx", "is not closed"),
+        ("x\n<!-- /generated -->", "without its start"),
+        ("<!-- generated: a -->\n<!-- generated: b -->", "starts inside another"),
+    ):
+        with pytest.raises(AR.ConfigError, match=msg):
+            AR.blocks(bad, "f.md")
+    with pytest.raises(AR.ConfigError, match="'nope' is not in tables.json"):
+        AR.regenerate("<!-- generated: nope -->\n<!-- /generated -->", tmp_path, tables)
+    (tmp_path / "tables.json").write_text('{"t": {"render": "plot"}}')
+    with pytest.raises(AR.ConfigError, match="t.render = 'plot': expected one of condition_card"):
+        AR.load_tables(tmp_path)
+
+
+def test_threshold_profiles_against_a_hand_computation(tmp_path, monkeypatch, capsys):
+    """Every seed drives 0.2 m/s; collisions 1, 2, 3, 9 per 100 m. Over the speed threshold
+    (collisions <= 5): 3 of 4 up to 0.2 m/s, none above. Over the collision threshold (speed
+    >= 0.2): 1, 2, 3, 3, 4 of 4 at 1, 2, 3, 5, 10 per 100 m."""
+    ds = _dataset([True, True, False, False], [1.0, 2.0, 3.0, 9.0])
+    r = tables.row({"run": "x", "sonar": "realistic", "progress": 0.0}, ds)
+    sp, co = r["profiles"]["speed"], r["profiles"]["collisions_per_100m"]
+    assert sp["threshold"][0] == 0.1 and sp["threshold"][-1] == 0.4
+    assert [f for t, f in zip(sp["threshold"], sp["fraction"]) if t <= 0.2] == [0.75] * 5
+    assert [f for t, f in zip(sp["threshold"], sp["fraction"]) if t > 0.2] == [0.0] * 8
+    at = dict(zip(co["threshold"], co["fraction"]))
+    assert [at[t] for t in (1.0, 2.0, 3.0, 5.0, 10.0)] == [0.25, 0.5, 0.75, 0.75, 1.0]
+    lo, hi = wilson_interval(3, 4)
+    assert (co["low"][2], co["high"][2]) == pytest.approx((lo, hi))
+    table = RM.profiles_markdown([r])
+    cells = "| 75 % | 75 % | 0 % | 0 % | 25 % | 50 % | 75 % | 100 % | 100 % |"
+    assert f"| x: realistic, progress 0 {cells}" in table
+    # the command line draws them
+    from experiments.report import __main__ as cli
+
+    monkeypatch.setattr(cli, "report", lambda *a, **k: ("the report", {"conditions": [r]}))
+    png = tmp_path / "p" / "profiles.png"
+    assert cli.main([str(tmp_path), "--profiles", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000

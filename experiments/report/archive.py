@@ -1,0 +1,281 @@
+"""The archive of stored results (``results/`` in the repository): a small record per run the
+docs quote, a ledger of each root seed's use, and the docs' tables generated from them.
+
+Records
+    ``python -m experiments.report RUN --archive NAME --use USE --what TEXT`` writes
+    ``results/NAME/`` (:func:`archive_run`): ``config.json`` and ``summary.json`` as the run
+    wrote them (its configuration and provenance: command, commit, machine, devices,
+    versions; its wall time) and ``report.json`` (the report's JSON record), no heavy arrays.
+    It also enters the run in ``results/ledger.json``: its root seed and its use (:data:`USES`).
+    [decision] A confirmation on a root seed that the ledger lists for tuning is written, with a
+    warning (:func:`ledger_warnings`): the record is kept, and the docs must say so.
+Generated tables
+    A Markdown block between ``<!-- generated: KEY -->`` and ``<!-- /generated -->`` (each on a
+    line of its own) in ``README.md``, ``docs/*.md`` or ``results/README.md`` is rendered from
+    the archive by the entry KEY of ``results/tables.json``: a renderer of :data:`RENDERERS`,
+    the record it reads and the renderer's arguments. ``python -m experiments.report.archive``
+    checks every block (exit 1 naming each block that differs) and ``--write`` (``make
+    tables``) rewrites them; ``tests/test_docs.py`` runs the check, so a number typed by hand,
+    or a record replaced without its docs, fails the suite.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from dcsjax.results import atomic_write_text
+from dcsjax.validation import ConfigError
+
+# [decision] what a root seed was used for; only "tuning" and "confirmation" are checked
+# against each other (a confirmation must use a root seed no tuning used)
+USES = {
+    "tuning": "its results chose a setting (root seed 1 by the project's rule)",
+    "confirmation": "it confirms a tuned setting on a root seed no tuning used",
+    "experiment": "a condition reported as it fell; it tuned nothing",
+    "evaluation": "another evaluation of an archived run's controllers",
+    "benchmark": "a speed measurement",
+}
+LEDGER = "ledger.json"
+TABLES = "tables.json"
+START = re.compile(r"^<!-- generated: (?P<key>[\w./-]+) -->$")
+END = "<!-- /generated -->"
+# the files that may hold generated blocks, relative to the repository root
+DOC_GLOBS = ("README.md", "docs/*.md", "results/README.md")
+
+
+# ---- records and the ledger -------------------------------------------------------------------
+
+
+def load_ledger(archive: Path) -> list[dict]:
+    path = Path(archive) / LEDGER
+    if not path.exists():
+        return []
+    return json.loads(path.read_text())["entries"]
+
+
+def ledger_warnings(entries: list[dict], entry: dict) -> list[str]:
+    """What is wrong with adding ``entry`` to the ledger ``entries``: a confirmation on a root
+    seed that another entry used for tuning."""
+    if entry["use"] != "confirmation":
+        return []
+    seed = entry["root_seed"]
+    tuned = [e["name"] for e in entries if e["use"] == "tuning" and e["root_seed"] == seed]
+    if not tuned:
+        return []
+    return [
+        f"warning: {entry['name']} is a confirmation on root seed {seed}, which the ledger "
+        f"lists for tuning ({', '.join(tuned)}): it is not a fresh root seed"
+    ]
+
+
+def _check_use(use: str) -> None:
+    if use not in USES:
+        raise ConfigError(f"--use = {use!r}: expected one of {', '.join(USES)}")
+
+
+def archive_run(
+    run_dir: Path, name: str, record: dict, *, use: str, what: str, archive: Path = Path("results")
+) -> list[str]:
+    """Store ``run_dir``'s record in ``archive/name/`` and enter it in the ledger (replacing an
+    entry of the same name). Returns the ledger's warnings. Everything is checked before
+    anything is written: the name, the use and the run's own files."""
+    _check_use(use)
+    if not re.fullmatch(r"[A-Za-z0-9][\w.-]*", name):
+        raise ConfigError(f"--archive = {name!r}: a folder name (letters, digits, '.', '_', '-')")
+    run_dir = Path(run_dir)
+    files = {f: run_dir / f for f in ("config.json", "summary.json")}
+    for f, path in files.items():
+        if not path.exists():
+            raise ConfigError(f"--archive: {run_dir} has no {f} (is it a finished run?)")
+    cfg = json.loads(files["config.json"].read_text())
+    summary = json.loads(files["summary.json"].read_text())
+    prov = cfg.get("provenance", {})
+    run = cfg["config"]["run"]
+    entry = {
+        "name": name,
+        "root_seed": run["root_seed"],
+        "use": use,
+        "what": what,
+        "seeds": run["seeds"],
+        "trials": run["trials"],
+        "commit": prov.get("git_commit"),
+        "machine": prov.get("machine"),
+        "devices": prov.get("devices"),
+        "command": prov.get("command"),
+        "wall_seconds": summary.get("wall_seconds"),
+    }
+    entries = [e for e in load_ledger(archive) if e["name"] != name]
+    warnings = ledger_warnings(entries, entry)
+    out = Path(archive) / name
+    out.mkdir(parents=True, exist_ok=True)
+    for f, path in files.items():
+        shutil.copyfile(path, out / f)
+    atomic_write_text(out / "report.json", json.dumps(record, indent=2) + "\n")
+    entries.append(entry)
+    write_ledger(archive, entries)
+    return warnings
+
+
+def write_ledger(archive: Path, entries: list[dict]) -> None:
+    text = json.dumps({"entries": entries}, indent=2, ensure_ascii=False) + "\n"
+    atomic_write_text(Path(archive) / LEDGER, text)
+
+
+# ---- the docs' generated blocks ---------------------------------------------------------------
+
+
+def _condition_card(archive: Path, record: str, label: str, column: str) -> str:
+    from experiments.report.formatting import condition_card
+
+    (row,) = json.loads((archive / record).read_text())["conditions"]
+    return condition_card(row, label, column)
+
+
+def _rooms_summary(archive: Path, record: str) -> str:
+    from experiments.avoidance.rooms import summary_table
+
+    return summary_table(json.loads((archive / record).read_text())["summary"])
+
+
+def _heldout(archive: Path, record: str) -> str:
+    from experiments.report.formatting import heldout_markdown
+
+    return heldout_markdown(json.loads((archive / record).read_text())["heldout"])
+
+
+def _heldout_versus(archive: Path, record: str) -> str:
+    from experiments.report.formatting import heldout_versus_markdown
+
+    return heldout_versus_markdown(json.loads((archive / record).read_text())["heldout_versus"])
+
+
+def _ledger_table(archive: Path) -> str:
+    from experiments.avoidance.summary import markdown_table
+
+    head = ["record", "what", "root seed", "use", "seeds × trials", "commit", "wall time"]
+    body = []
+    for e in load_ledger(archive):
+        link = f"[{e['name']}]({e['name']}/)" if (archive / e["name"]).is_dir() else e["name"]
+        size = f"{e['seeds']} × {e['trials']:,}" if e.get("seeds") else "—"
+        wall = f"{e['wall_seconds']:,.0f} s" if e.get("wall_seconds") else "—"
+        seed = "—" if e["root_seed"] is None else str(e["root_seed"])
+        commit = (e.get("commit") or "—")[:7]
+        body.append([link, e["what"], seed, e["use"], size, commit, wall])
+    return markdown_table(head, body)
+
+
+RENDERERS: dict[str, Callable[..., str]] = {
+    "condition_card": _condition_card,
+    "rooms_summary": _rooms_summary,
+    "heldout": _heldout,
+    "heldout_versus": _heldout_versus,
+    "ledger": _ledger_table,
+}
+
+
+def load_tables(archive: Path) -> dict[str, dict]:
+    """``results/tables.json``: KEY -> ``{"render": NAME, **arguments}``, checked."""
+    tables = json.loads((Path(archive) / TABLES).read_text())
+    for key, spec in tables.items():
+        if spec.get("render") not in RENDERERS:
+            raise ConfigError(
+                f"{TABLES}: {key}.render = {spec.get('render')!r}: expected one of "
+                f"{', '.join(RENDERERS)}"
+            )
+    return tables
+
+
+def render(archive: Path, spec: dict) -> str:
+    args = {k: v for k, v in spec.items() if k != "render"}
+    return RENDERERS[spec["render"]](Path(archive), **args).rstrip("\n")
+
+
+def blocks(text: str, where: str = "") -> list[tuple[str, int, int]]:
+    """The generated blocks of a Markdown text: ``(key, first line, end line)`` (0-based line
+    numbers of the block's content, end exclusive). A start without its end, or an end without
+    a start, is an error naming the line."""
+    out, lines, open_at = [], text.split("\n"), None
+    for i, line in enumerate(lines):
+        m = START.match(line)
+        if m:
+            if open_at is not None:
+                raise ConfigError(f"{where}:{i + 1}: a generated block starts inside another")
+            open_at, key = i, m.group("key")
+        elif line == END:
+            if open_at is None:
+                raise ConfigError(f"{where}:{i + 1}: {END} without its start")
+            out.append((key, open_at + 1, i))
+            open_at = None
+    if open_at is not None:
+        raise ConfigError(f"{where}:{open_at + 1}: a generated block is not closed ({END})")
+    return out
+
+
+def regenerate(text: str, archive: Path, tables: dict, where: str = "") -> tuple[str, list[str]]:
+    """``text`` with every generated block rendered again, and the keys of the blocks that
+    changed."""
+    lines = text.split("\n")
+    changed = []
+    for key, lo, hi in reversed(blocks(text, where)):
+        if key not in tables:
+            raise ConfigError(f"{where}:{lo}: generated block {key!r} is not in {TABLES}")
+        new = render(archive, tables[key]).split("\n")
+        if lines[lo:hi] != new:
+            changed.append(key)
+            lines[lo:hi] = new
+    return "\n".join(lines), changed[::-1]
+
+
+def doc_files(root: Path) -> list[Path]:
+    return sorted({p for g in DOC_GLOBS for p in Path(root).glob(g)})
+
+
+def check(root: Path, write: bool = False) -> list[str]:
+    """Every generated block of the docs under ``root`` against the archive
+    ``root/results``: the blocks that differ (``file: key``), rewritten with ``write``. Every
+    table of the archive must be used by some block."""
+    archive = Path(root) / "results"
+    tables = load_tables(archive)
+    differ, used = [], set()
+    for path in doc_files(root):
+        text = path.read_text()
+        rel = str(path.relative_to(root))
+        used |= {k for k, _, _ in blocks(text, rel)}
+        new, changed = regenerate(text, archive, tables, rel)
+        differ += [f"{rel}: {k}" for k in changed]
+        if write and changed:
+            atomic_write_text(path, new)
+    unused = sorted(set(tables) - used)
+    if unused:
+        raise ConfigError(f"{TABLES}: no doc shows {', '.join(unused)}")
+    return differ
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.report.archive",
+        description="Check (default) or rewrite (--write; make tables) the docs' tables "
+        "generated from the archive results/.",
+    )
+    ap.add_argument("--root", type=Path, default=Path("."), help="the repository root")
+    ap.add_argument("--write", action="store_true", help="rewrite the blocks that differ")
+    args = ap.parse_args(argv)
+    try:
+        differ = check(args.root, write=args.write)
+    except (ConfigError, OSError, KeyError, json.JSONDecodeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    for d in differ:
+        print(("rewritten: " if args.write else "differs from the archive: ") + d)
+    return 1 if differ and not args.write else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,44 @@
+"""The report's figure: the threshold profiles of its conditions
+(``python -m experiments.report … --profiles FILE``), drawn with :func:`dcsjax.plots.profile`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from experiments.report.formatting import name
+
+
+def write_profiles(rows: list[dict], path: Path) -> Path:
+    """Two panels: the fraction of seeds useful at the end over the speed threshold and over the
+    collision threshold (:func:`experiments.report.tables.profiles`), one line and Wilson band
+    per condition, the goal's thresholds marked. Returns ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dcsjax import plots
+
+    rows = [r for r in rows if "profiles" in r]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), layout="constrained", sharey=True)
+    for r in rows:
+        plots.profile(
+            r["profiles"]["speed"], label=name(r), xlabel="speed threshold (m/s)", ax=axes[0]
+        )
+        plots.profile(
+            r["profiles"]["collisions_per_100m"],
+            label=name(r),
+            xlabel="collision threshold (per 100 m)",
+            ax=axes[1],
+        )
+    if rows:
+        g = rows[0]["goal"]
+        axes[0].axvline(g["speed"], color="0.5", ls="--", lw=1)
+        axes[1].axvline(g["collisions_per_100m"], color="0.5", ls="--", lw=1)
+        axes[0].set_title(f"useful at the end, ≤ {g['collisions_per_100m']:g} collisions / 100 m")
+        axes[1].set_title(f"useful at the end, ≥ {g['speed']:g} m/s")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
