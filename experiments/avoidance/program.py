@@ -430,63 +430,28 @@ class Program:
         :mod:`sim.behaviour` over its driving iterations, on a grid whose corner is the lower
         left of the world's walls; without it the program is the one before these measures
         existed. Unjitted; see :meth:`run_episodes`."""
-        from sim.render import wander_policy
-
-        r, k = keys.shape[:2]
-        b = r * k
         env, ctl = self.env, self.ctl
+        k = keys.shape[1]
         # one parameter set per run -> per episode (the shared leaves stay shared)
         p_ax = self.axes(p_sim, at(sim_key))
         p_flat = self.map_runs(p_sim, at(sim_key), lambda x: jnp.repeat(x, k, axis=0))
-        pose = jnp.tile(jnp.asarray(poses, jnp.float32), (r, 1))  # [B, 3], run-major
-        kflat = keys.reshape(b, 2)
-
-        def start(key, pose, p):
-            # [decision] the robot starts at the pose itself (no heading jitter)
-            at = p.replace(world=p.world.replace(start=pose), heading_jitter=0.0 * p.dt)
-            return env.reset(streams.reset_key(key), at)[1]
 
         def controller(agent, pa, obs, key):
             mu, sigma, _, _ = ctl.policy(agent, obs, pa)
             return jnp.where(which == 0, mu, mu + sigma * jax.random.normal(key, mu.shape))
 
         act = jax.vmap(jax.vmap(controller, in_axes=(None, None, 0, 0)), in_axes=(0, 0, 0, 0))
-        wander = jax.vmap(wander_policy, in_axes=(0, p_ax))
-        states = jax.vmap(start, in_axes=(0, 0, p_ax))(kflat, pose, p_flat)
-        base = jax.vmap(streams.step_base)(kflat)
-
-        def body(c, t):
-            states, tot = c
-            # the agent's, the simulator's and the orientation's keys, as in training
-            kt = streams.step_keys(base, jnp.full((b,), t, jnp.int32))
-            obs = states.readings
-            u = act(agents, p_agent, obs.reshape(r, k, -1), kt[:, 0].reshape(r, k, 2))
-            u = jnp.where(which == 2, wander(obs, p_flat), u.reshape(b, -1))
-            # the one transition of training (sim.LabmateEnv.advance): a trial that ended at
-            # the previous iteration is followed by the orientation behaviour now
-            states, info = env.advance(kt[:, 1], kt[:, 2], states, u, p_flat, params_axis=p_ax)
-            drove = ~info["pending"]  # only driving iterations count (distance, time)
-            new = {
-                "distance": tot["distance"] + jnp.where(drove, info["distance"], 0.0),
-                "collisions": tot["collisions"] + (info["collision"] & drove).astype(jnp.float32),
-                "steps": tot["steps"] + drove.astype(jnp.float32),
-            }
-            if behaviour:
-                new["behaviour"] = jax.vmap(sim.behaviour.update)(
-                    tot["behaviour"], states.pose, info["vel"], drove, origin
-                )
-            return (states, new), None
-
-        z = jnp.zeros((b,), jnp.float32)
-        tot0 = {"distance": z, "collisions": z, "steps": z}
-        if behaviour:
-            tot0["behaviour"] = jax.vmap(lambda _: sim.behaviour.init())(z)
-            origin = jax.vmap(lambda _, p: _walls_corner(p.world), in_axes=(0, p_ax))(z, p_flat)
-        (_, tot), _ = jax.lax.scan(body, (states, tot0), jnp.arange(n_steps))
-        if behaviour:
-            dt = jnp.broadcast_to(jax.vmap(lambda _, p: p.dt, in_axes=(0, p_ax))(z, p_flat), (b,))
-            tot.update(sim.behaviour.summary(tot.pop("behaviour"), dt))
-        return jax.tree.map(lambda x: x.reshape(r, k), tot)
+        return drive_episodes(
+            env,
+            lambda obs, key: act(agents, p_agent, obs, key),
+            p_flat,
+            p_ax,
+            poses,
+            keys,
+            which,
+            n_steps,
+            behaviour,
+        )
 
     def run_episodes(
         self,
@@ -537,3 +502,61 @@ class Program:
 
         poses, coll = run(c)
         return np.asarray(poses), np.asarray(coll)
+
+
+def drive_episodes(env, act, p_flat, p_ax, poses, keys, which, n_steps: int, behaviour: bool):
+    """The frozen-policy episodes of :meth:`Program.episodes` for any controller: ``act(obs,
+    keys) -> u`` maps readings ``[R, K, n_sonars]`` and the agent's step keys ``[R, K, 2]`` to
+    actions ``[R, K, 2]`` (``which`` 2, the wanderer, replaces them); ``p_flat``: the
+    simulator's parameters per episode (run-major, axes ``p_ax``, or shared with ``None``).
+    The DCS controller and the baselines' learners (:mod:`experiments.baselines`) drive the
+    same episodes through this one loop, the one transition of training
+    (:meth:`sim.LabmateEnv.advance`). Returns totals ``[R, K]``."""
+    from sim.render import wander_policy
+
+    r, k = keys.shape[:2]
+    b = r * k
+    pose = jnp.tile(jnp.asarray(poses, jnp.float32), (r, 1))  # [B, 3], run-major
+    kflat = keys.reshape(b, 2)
+
+    def start(key, pose, p):
+        # [decision] the robot starts at the pose itself (no heading jitter)
+        at = p.replace(world=p.world.replace(start=pose), heading_jitter=0.0 * p.dt)
+        return env.reset(streams.reset_key(key), at)[1]
+
+    wander = jax.vmap(wander_policy, in_axes=(0, p_ax))
+    states = jax.vmap(start, in_axes=(0, 0, p_ax))(kflat, pose, p_flat)
+    base = jax.vmap(streams.step_base)(kflat)
+
+    def body(c, t):
+        states, tot = c
+        # the agent's, the simulator's and the orientation's keys, as in training
+        kt = streams.step_keys(base, jnp.full((b,), t, jnp.int32))
+        obs = states.readings
+        u = act(obs.reshape(r, k, -1), kt[:, 0].reshape(r, k, 2))
+        u = jnp.where(which == 2, wander(obs, p_flat), u.reshape(b, -1))
+        # the one transition of training (sim.LabmateEnv.advance): a trial that ended at
+        # the previous iteration is followed by the orientation behaviour now
+        states, info = env.advance(kt[:, 1], kt[:, 2], states, u, p_flat, params_axis=p_ax)
+        drove = ~info["pending"]  # only driving iterations count (distance, time)
+        new = {
+            "distance": tot["distance"] + jnp.where(drove, info["distance"], 0.0),
+            "collisions": tot["collisions"] + (info["collision"] & drove).astype(jnp.float32),
+            "steps": tot["steps"] + drove.astype(jnp.float32),
+        }
+        if behaviour:
+            new["behaviour"] = jax.vmap(sim.behaviour.update)(
+                tot["behaviour"], states.pose, info["vel"], drove, origin
+            )
+        return (states, new), None
+
+    z = jnp.zeros((b,), jnp.float32)
+    tot0 = {"distance": z, "collisions": z, "steps": z}
+    if behaviour:
+        tot0["behaviour"] = jax.vmap(lambda _: sim.behaviour.init())(z)
+        origin = jax.vmap(lambda _, p: _walls_corner(p.world), in_axes=(0, p_ax))(z, p_flat)
+    (_, tot), _ = jax.lax.scan(body, (states, tot0), jnp.arange(n_steps))
+    if behaviour:
+        dt = jnp.broadcast_to(jax.vmap(lambda _, p: p.dt, in_axes=(0, p_ax))(z, p_flat), (b,))
+        tot.update(sim.behaviour.summary(tot.pop("behaviour"), dt))
+    return jax.tree.map(lambda x: x.reshape(r, k), tot)
