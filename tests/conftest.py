@@ -57,6 +57,7 @@ SLOW_FIRST = (
     "tests/test_experiments/test_sweep.py",  # 768 s
     "tests/test_notebooks.py",  # 753 s
     "tests/test_experiments/test_avoidance.py",  # 310 s
+    "tests/test_experiments/test_baselines.py",  # ~250 s (under load; new)
     "tests/test_sim/test_sim_dynamics.py",  # 273 s
     "tests/test_experiments/test_reliability.py",  # 272 s
     "tests/test_experiments/test_rooms.py",  # 212 s

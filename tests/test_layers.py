@@ -1,7 +1,8 @@
 """The layers run one way: ``dcsjax`` (the DCS library) ← ``sim`` (the environment) ← the
 experiment library ``experiments.avoidance`` ← its sweeps ``experiments.sweep`` ← the benchmarks
-and profiles ``experiments.bench`` and, beside them, the reports ``experiments.report`` (neither
-uses the other) ← the command-line programs in ``experiments/``.
+and profiles ``experiments.bench`` and, beside them, the reports ``experiments.report`` and the
+baselines ``experiments.baselines`` (none uses another) ← the command-line programs in
+``experiments/``.
 
 Checked on the source (every import statement of every module, at any depth) and on a fresh
 interpreter; and the installed package works outside the checkout. No two modules of the
@@ -25,9 +26,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("dcsjax", "sim", "experiments")
 
 SWEEP = 3
-BENCH = 4  # the benchmarks and profiles, and beside them the reports
-# the packages of layer 4: each may use its own modules, not the other's
-BESIDE = ("experiments.bench", "experiments.report")
+BENCH = 4  # the benchmarks and profiles, and beside them the reports and the baselines
+# the packages of layer 4: each may use its own modules, not another's
+BESIDE = ("experiments.bench", "experiments.report", "experiments.baselines")
 PROGRAM = 5
 
 
@@ -42,7 +43,7 @@ def _package(module: str) -> str | None:
 
 def layer(module: str) -> int:
     """0: dcsjax, 1: sim, 2: the experiment library, 3: its sweeps, 4: the benchmarks and
-    profiles and the reports, 5: a command-line program."""
+    profiles, the reports and the baselines, 5: a command-line program."""
     top = module.split(".")[0]
     if top == "dcsjax":
         return 0
@@ -132,6 +133,11 @@ def test_the_checker_sees_every_layer():
     assert not layer_allows("experiments.report.compare", "experiments.bench.measure")
     assert not layer_allows("experiments.bench.train", "experiments.report")
     assert layer_allows("experiments.dcs_demo", "experiments.report")
+    assert layer("experiments.baselines.run") == BENCH
+    assert layer_allows("experiments.baselines.run", "experiments.baselines.adapters")
+    assert layer_allows("experiments.baselines.run", "experiments.avoidance.program")
+    assert not layer_allows("experiments.baselines.run", "experiments.report.tables")
+    assert not layer_allows("experiments.report.tables", "experiments.baselines")
 
 
 # The experiment library read bottom-up, each layer importing only those below it (and its

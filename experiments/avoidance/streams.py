@@ -27,6 +27,8 @@ stream                  index  what draws from it
                                ``j`` of the run (its trials ``j·room_trials`` onwards)
                                draws its room from ``fold_in(fold_in(worlds, j), 0)`` and,
                                when the room changes, its reset from ``fold_in(…, 1)``
+``baseline``            9      a baseline learner's own randomness (network init, env
+                               resets, actions, minibatches: :mod:`experiments.baselines`)
 ======================  =====  ==========================================================
 
 An **episode** key (:func:`episode_keys`) splits once more: its reset draws from
@@ -66,6 +68,7 @@ RUN_STREAMS = {
     "reeval": 6,
     "rooms": 7,
     "worlds": 8,
+    "baseline": 9,
 }
 SEEDS = {
     "pretrain": 0,

@@ -44,13 +44,14 @@ def name(label: dict) -> str:
     """``run: sonar, progress p[, init][, other grid values]`` (``label``: a condition's label
     or its row)."""
     label = label.get("label", label)
-    out = f"{label['run']}: {label['sonar']}, progress {label['progress']:g}"
+    learner = f"{label['learner'].upper()}, " if "learner" in label else ""
+    out = f"{label['run']}: {learner}{label['sonar']}, progress {label['progress']:g}"
     if label.get("init", "eq16") != "eq16":
         out += f", {label['init']}"
     rest = [
         f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}"
         for k, v in label.items()
-        if k not in ("run", "sonar", "progress", "init")
+        if k not in ("run", "sonar", "progress", "init", "learner")
     ]
     return ", ".join([out, *rest])
 
@@ -95,6 +96,18 @@ def profiles_markdown(rows: list[dict]) -> str:
     return markdown_table(head, body)
 
 
+def budget(row: dict) -> str:
+    """``128 × 10000`` (seeds × trials) for a DCS run, ``32 × 2,160,000 env steps`` (the median
+    per seed) for a baseline."""
+    if row.get("trials") is not None:
+        return f"{row['seeds']} × {row['trials']}"
+    return f"{row['seeds']} × {row['env_steps'][1]:,.0f} env steps"
+
+
+def _pct_or_dash(f) -> str:
+    return "—" if f is None else pct(f)
+
+
 def _last_k(row: dict) -> str:
     """What the row's lasting pass is. Records written before ``lasting_checks`` existed have
     none: their lasting pass was a final streak of any length, the last check alone included."""
@@ -110,7 +123,7 @@ def condition_card(row: dict, title: str, column: str = "value") -> str:
     useful and learned at the end, the lasting pass, the final evaluation's speed and
     collisions beside the wanderer's, diverged and trapped seeds, units, the last 10 % of
     training and the training collisions. ``title``, ``column``: the two headers."""
-    w, t = row["wanderer"], row["train_last10"]
+    w, t = row["wanderer"], row.get("train_last10")
     first = row.get("collisions_to_first_check")
     lines = [
         ("**useful at the end** (≥ 0.2 m/s, ≤ 5 / 100 m)", f"**{pct(row['useful_at_end'])}**"),
@@ -137,11 +150,14 @@ def condition_card(row: dict, title: str, column: str = "value") -> str:
             "the wanderer on the same episodes (median speed, collisions per 100 m)",
             f"{w['speed'][1]:.2f} m/s, {w['collisions_per_100m'][1]:.1f}",
         ),
-        ("diverged; trapped", f"{pct(row['diverged'])}; {pct(row['trapped'])}"),
-        ("units at the end (median [IQR])", _med(row["units"], "{:.0f}")),
+        (
+            "diverged; trapped",
+            f"{_pct_or_dash(row.get('diverged'))}; {_pct_or_dash(row.get('trapped'))}",
+        ),
+        ("units at the end (median [IQR])", _med(row.get("units"), "{:.0f}")),
         (
             "training, last 10 % of trials: speed, collisions per 100 m (medians)",
-            f"{t['speed'][1]:.2f} m/s, {t['collisions_per_100m'][1]:.1f}",
+            "—" if t is None else f"{t['speed'][1]:.2f} m/s, {t['collisions_per_100m'][1]:.1f}",
         ),
         (
             "training collisions over the whole run (median [IQR]); until the first passing "
@@ -290,7 +306,7 @@ def markdown(
 ) -> str:
     head = [
         "condition",
-        "seeds × trials",
+        "seeds × budget",
         "learned at end (mean action)",
         "sampled actions",
         "useful at end",
@@ -314,11 +330,11 @@ def markdown(
         else:
             lasting = "—"
         w = r["wanderer"]
-        t = r["train_last10"]
+        t = r.get("train_last10")
         body.append(
             [
                 name(r),
-                f"{r['seeds']} × {r['trials']}",
+                budget(r),
                 pct(r["learned_at_end"]),
                 pct(r["learned_sampled"]),
                 pct(r["useful_at_end"]),
@@ -326,10 +342,10 @@ def markdown(
                 _med(r["speed"]),
                 _med(r["collisions_per_100m"], "{:.1f}"),
                 f"{w['speed'][1]:.2f}, {w['collisions_per_100m'][1]:.1f}",
-                pct(r["diverged"]),
-                pct(r["trapped"]),
-                f"{r['units'][1]:.0f}",
-                f"{t['speed'][1]:.2f}, {t['collisions_per_100m'][1]:.1f}",
+                _pct_or_dash(r.get("diverged")),
+                _pct_or_dash(r.get("trapped")),
+                "—" if r.get("units") is None else f"{r['units'][1]:.0f}",
+                "—" if t is None else f"{t['speed'][1]:.2f}, {t['collisions_per_100m'][1]:.1f}",
             ]
         )
     text = (
@@ -350,6 +366,7 @@ def markdown(
                 name(r),
                 _med(r["collisions_total"], "{:.0f}"),
                 _med(r["collisions_to_first_check"], "{:.0f}"),
+                _med(r.get("env_steps_to_first_check"), "{:,.0f}"),
                 f"{f['k']} of {f['n']}",
                 pct(r["useful_and_lasting"]) if "useful_and_lasting" in r else "—",
             ]
@@ -359,6 +376,7 @@ def markdown(
             "condition",
             "training collisions, whole run: median [IQR]",
             "until the first passing check (seeds that passed one)",
+            "env steps until the first passing check",
             "seeds that passed a check",
             "useful at end and lasting",
         ],

@@ -88,7 +88,7 @@ def conditions(path: Path) -> list[tuple[dict, object]]:
     """``[(label, dataset with dims (seed, …))]``: one entry for a run, one per grid point for
     a sweep (its grid coordinates in the label)."""
     ds = load(path)
-    base = label_of(Path(path).name, json.loads(ds.attrs["config"]))
+    base = label_of(Path(path).name, json.loads(ds.attrs["config"]), learner_of(ds))
     grid = [d for d in ds["learned_at_end"].dims if d != "seed"]
     out = []
     for values in itertools.product(*(ds[d].values.tolist() for d in grid)):
@@ -97,14 +97,47 @@ def conditions(path: Path) -> list[tuple[dict, object]]:
     return out
 
 
-def label_of(run: str, cfg: dict) -> dict:
-    """A condition's label before its grid values: the run's name, sonar, progress, init."""
-    return {
+def label_of(run: str, cfg: dict, learner: str = "dcs") -> dict:
+    """A condition's label before its grid values: the run's name, sonar, progress, init, and
+    the learner when it is a baseline's (:mod:`experiments.baselines`)."""
+    out = {
         "run": run,
         "sonar": cfg["sim"]["sonar"],
         "progress": cfg["reward"]["progress"],
         "init": cfg["controller"].get("init", "eq16"),
     }
+    if learner != "dcs":
+        out["learner"] = learner
+    return out
+
+
+def learner_of(ds) -> str:
+    """``"dcs"`` for a DCS run, else the baseline's algorithm (``"ppo"``, ``"sac"``)."""
+    settings = ds.attrs.get("baseline")
+    return "dcs" if settings is None else json.loads(settings)["algo"]
+
+
+def env_steps(ds) -> np.ndarray:
+    """Per seed, the env steps (driving steps) of its training: a DCS run's summed trial
+    steps, a baseline's counted steps."""
+    if "train_steps" in ds:
+        return np.asarray(ds["train_steps"].values, np.float64)
+    return np.nansum(np.clip(ds["steps"].values.astype(np.float64), 0, None), axis=1)
+
+
+def env_steps_to_first_check(ds) -> np.ndarray:
+    """Per seed, the env steps until its first check that met the criterion (NaN where none
+    did): a DCS run's trial steps before that check's trial count, a baseline's recorded
+    steps."""
+    if "env_steps_to_first_check" in ds:
+        x = np.asarray(ds["env_steps_to_first_check"].values, np.float64)
+        return np.where(x >= 0, x, np.nan)
+    if "trials_to_first_check" not in ds:
+        return np.full(ds.sizes["seed"], np.nan)
+    t = ds["trials_to_first_check"].values
+    steps = np.clip(np.nan_to_num(ds["steps"].values.astype(np.float64)), 0, None)
+    upto = np.arange(steps.shape[1])[None, :] < np.where(t >= 0, t, 0)[:, None]
+    return np.where(t >= 0, (steps * upto).sum(axis=1), np.nan)
 
 
 def _est(e) -> list[float]:
@@ -184,6 +217,11 @@ def useful(ds, goal_speed: float = GOAL_SPEED, goal_collisions: float = GOAL_COL
 def collision_cost(ds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per seed: training collisions over the whole run, until the first passing check (the
     whole run where none passed) and whether one passed."""
+    if "train_collisions" in ds:  # a baseline counts them in its env state
+        total = np.asarray(ds["train_collisions"].values, np.float64)
+        upto = np.asarray(ds["train_collisions_to_first_check"].values, np.float64)
+        passed = upto >= 0
+        return total, np.where(passed, upto, total), passed
     coll = np.nan_to_num(ds["collided"].values.astype(np.float64))
     total = coll.sum(axis=1)
     if "trials_to_first_check" not in ds:
@@ -206,17 +244,14 @@ def row(
     ``lasting_checks``, whatever the run's own summary used."""
     fs = ds["final_speed"]
     fc = ds["final_collisions_per_100m"]
-    n_trials = ds.sizes["trial"]
-    last = slice(n_trials - max(1, n_trials // 10), n_trials)
-    dist = np.nansum(ds["distance"].values[:, last], axis=1)
-    coll = np.nansum(ds["collided"].values[:, last], axis=1)
-    steps = np.nansum(ds["steps"].values[:, last], axis=1)
-    speed_w = np.nansum((ds["speed"] * ds["steps"]).values[:, last], axis=1)
+    dcs = "trial" in ds.sizes  # a baseline has no per-trial records (experiments.baselines)
     out = {
         **label,
         "label": dict(label),
+        "learner": learner_of(ds),
         "seeds": int(ds.sizes["seed"]),
-        "trials": int(n_trials),
+        "trials": int(ds.sizes["trial"]) if dcs else None,
+        "env_steps": _q(env_steps(ds)),
         "learned_at_end": _frac(ds["learned_at_end"].values),
         "learned_sampled": _frac(ds["final_meets"].sel(condition="test_sample").values),
         "speed": _q(fs.sel(condition="test_mean").values),
@@ -226,14 +261,8 @@ def row(
             "collisions_per_100m": _q(fc.sel(condition="wanderer_test").values),
             "meets": _frac(ds["final_meets"].sel(condition="wanderer_test").values),
         },
-        "diverged": _frac(ds["diverged"].values),
-        "trapped": _frac(ds["max_trapped_run"].values >= TRAPPED_RUN),
-        "units": _q(ds["final_units"].values),
-        "train_last10": {
-            "speed": _q(speed_w / np.maximum(steps, 1.0)),
-            "collisions_per_100m": _q(100.0 * coll / np.maximum(dist, 1.0)),
-        },
     }
+    out.update(_trial_parts(ds) if dcs else {})
     good = useful(ds, goal_speed, goal_collisions)
     out["goal"] = {"speed": goal_speed, "collisions_per_100m": goal_collisions}
     out["useful_at_end"] = _frac(good)
@@ -242,6 +271,7 @@ def row(
     out["collisions_total"] = _q(total)
     out["collisions_to_first_check"] = _q(upto[passed]) if passed.any() else None
     out["first_check_passed"] = _frac(passed)
+    out["env_steps_to_first_check"] = _q(env_steps_to_first_check(ds))
     if "check_meets" in ds:
         at = ds["check_trials"].values
         j = lasting_start(ds["check_meets"].values.astype(bool), at >= 0, lasting_checks)
@@ -253,6 +283,26 @@ def row(
     if "check_trials" in ds:
         out["checks"] = check_progress(ds, goal_speed, goal_collisions)
     return out
+
+
+def _trial_parts(ds) -> dict:
+    """The parts of a row that only a DCS run's trial records give: diverged and trapped seeds,
+    units, the last 10 % of training."""
+    n_trials = ds.sizes["trial"]
+    last = slice(n_trials - max(1, n_trials // 10), n_trials)
+    dist = np.nansum(ds["distance"].values[:, last], axis=1)
+    coll = np.nansum(ds["collided"].values[:, last], axis=1)
+    steps = np.nansum(ds["steps"].values[:, last], axis=1)
+    speed_w = np.nansum((ds["speed"] * ds["steps"]).values[:, last], axis=1)
+    return {
+        "diverged": _frac(ds["diverged"].values),
+        "trapped": _frac(ds["max_trapped_run"].values >= TRAPPED_RUN),
+        "units": _q(ds["final_units"].values),
+        "train_last10": {
+            "speed": _q(speed_w / np.maximum(steps, 1.0)),
+            "collisions_per_100m": _q(100.0 * coll / np.maximum(dist, 1.0)),
+        },
+    }
 
 
 def check_progress(
@@ -347,7 +397,7 @@ def pairs(conds: list[tuple[dict, object]], dim: str = "sonar", a="realistic", b
 
     def key(label, ds):
         rest = {k: v for k, v in label.items() if k not in ("run", dim)}
-        return json.dumps([rest, ds.sizes["seed"], ds.sizes["trial"]], sort_keys=True)
+        return json.dumps([rest, ds.sizes["seed"], ds.sizes.get("trial")], sort_keys=True)
 
     by = {}
     for label, ds in conds:
@@ -487,12 +537,18 @@ def record(
     effects = [effect(a, b, **goal) for a, b in pairs(conds)]
     vs = []
     if ref is not None:
-        size = lambda ds: (ds.sizes["seed"], ds.sizes["trial"])  # noqa: E731
         # [decision] only conditions with the reference's seeds and trials are compared: a
-        # longer run pays more collisions, and other seed counts are not the same seeds
-        vs = [
-            versus(c, ref, **goal) for c in conds if c[0] != ref[0] and size(c[1]) == size(ref[1])
-        ]
+        # longer run pays more collisions, and other seed counts are not the same seeds; a
+        # baseline (no trials; its budget in env steps is in its row) is compared on its seeds
+        def size(ds):
+            return ds.sizes["seed"], ds.sizes.get("trial")
+
+        def comparable(ds):
+            return size(ds) == size(ref[1]) or (
+                ds.sizes["seed"] == ref[1].sizes["seed"] and "trial" not in ds.sizes
+            )
+
+        vs = [versus(c, ref, **goal) for c in conds if c[0] != ref[0] and comparable(c[1])]
     # the held-out rooms a run stores (python -m experiments.avoidance.rooms RUN --save)
     stored = {}  # path -> (label, seed x room dataset), each loaded once
     for path in dict.fromkeys(Path(p) for p in [*paths, *([versus_path] if versus_path else [])]):

@@ -82,6 +82,8 @@ def other_streams(runs) -> dict[str, set]:
     fam["worlds"] = as_set(split_all(np.stack([d for d, _ in segs]), 2)) | as_set(
         split_all(np.stack([r for _, r in segs]), 2)
     )
+    # a baseline learner's key (rejax splits it for its inits and its own key chain)
+    fam["baseline"] = as_set(split_all(S.stream(runs, "baseline"), 2))
     return fam
 
 
