@@ -363,6 +363,7 @@ def train(
             "training_and_checks": t_final - t_run,
             "final_evaluation": time.perf_counter() - t_final,
         }
+        summary["wall_seconds"] = sum(summary["seconds"].values())  # as a DCS summary's
         meta["attrs"].update(
             {k2: v if isinstance(v, str) else json.dumps(v) for k2, v in prov.items()}
         )
