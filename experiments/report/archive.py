@@ -103,6 +103,7 @@ def archive_run(
         "what": what,
         "seeds": run["seeds"],
         "trials": run["trials"],
+        **_baseline_budget(cfg, summary),
         "commit": prov.get("git_commit"),
         "machine": prov.get("machine"),
         "devices": prov.get("devices"),
@@ -119,6 +120,18 @@ def archive_run(
     entries.append(entry)
     write_ledger(archive, entries)
     return warnings
+
+
+def _baseline_budget(cfg: dict, summary: dict) -> dict:
+    """A baseline's ledger fields (:mod:`experiments.baselines`): its learner, no trials, its
+    env steps per seed."""
+    if "baseline" not in cfg:
+        return {}
+    return {
+        "learner": cfg["baseline"]["algo"],
+        "trials": None,
+        "env_steps": summary.get("env_steps_per_seed"),
+    }
 
 
 def write_ledger(archive: Path, entries: list[dict]) -> None:
@@ -161,7 +174,11 @@ def _ledger_table(archive: Path) -> str:
     body = []
     for e in load_ledger(archive):
         link = f"[{e['name']}]({e['name']}/)" if (archive / e["name"]).is_dir() else e["name"]
-        size = f"{e['seeds']} × {e['trials']:,}" if e.get("seeds") else "—"
+        size = "—"
+        if e.get("seeds") and e.get("trials"):
+            size = f"{e['seeds']} × {e['trials']:,}"
+        elif e.get("seeds") and e.get("env_steps"):
+            size = f"{e['seeds']} × {e['env_steps']:,} env steps ({e['learner'].upper()})"
         wall = f"{e['wall_seconds']:,.0f} s" if e.get("wall_seconds") else "—"
         seed = "—" if e["root_seed"] is None else str(e["root_seed"])
         commit = (e.get("commit") or "—")[:7]
@@ -169,7 +186,56 @@ def _ledger_table(archive: Path) -> str:
     return markdown_table(head, body)
 
 
+def _versus_table(archive: Path, reference: dict, rows: list[dict]) -> str:
+    """Archived runs against an archived reference, one row each (``rows``, ``reference``:
+    ``{"record": NAME/report.json, "label": TEXT}``): root seed, seeds × budget, useful at
+    the end with its Wilson interval and its difference from the reference's (Newcombe: the
+    runs' seeds are independent samples), speed and collisions per 100 m, training collisions
+    over the run and until the first passing check. Each record holds one condition."""
+    from dcsjax.stats import newcombe_interval
+    from experiments.avoidance.summary import markdown_table
+    from experiments.report.formatting import budget, pct
+
+    def one(spec):
+        (row,) = json.loads((archive / spec["record"]).read_text())["conditions"]
+        cfg = json.loads((archive / Path(spec["record"]).parent / "config.json").read_text())
+        return row, cfg["config"]["run"]["root_seed"]
+
+    ref, _ = one(reference)
+    head = [
+        "setting",
+        "root seed",
+        "seeds × budget",
+        "**useful at the end**",
+        f"difference from {reference['label']} (95 % Newcombe)",
+        "speed m/s, collisions / 100 m (medians)",
+        "training collisions: whole run; until the first passing check (medians)",
+    ]
+    body = []
+    for spec in [reference, *rows]:
+        row, seed = one(spec)
+        u, r = row["useful_at_end"], ref["useful_at_end"]
+        diff = "—"
+        if spec is not reference:
+            d = newcombe_interval(u["k"], u["n"], r["k"], r["n"])
+            diff = f"{100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}]"
+        total, first = row["collisions_total"], row.get("collisions_to_first_check")
+        body.append(
+            [
+                spec["label"],
+                str(seed),
+                budget(row),
+                f"**{pct(u)}**",
+                diff,
+                f"{row['speed'][1]:.2f}, {row['collisions_per_100m'][1]:.1f}",
+                f"{total[1]:,.0f}; {'—' if first is None else f'{first[1]:,.0f}'}",
+            ]
+        )
+    return markdown_table(head, body)
+
+
 RENDERERS: dict[str, Callable[..., str]] = {
+    "versus_table": _versus_table,
     "condition_card": _condition_card,
     "rooms_summary": _rooms_summary,
     "heldout": _heldout,
