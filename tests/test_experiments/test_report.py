@@ -473,7 +473,7 @@ def test_generated_blocks_are_found_and_bad_markers_are_refused(tmp_path):
     with pytest.raises(AR.ConfigError, match="'nope' is not in tables.json"):
         AR.regenerate("<!-- generated: nope -->\n<!-- /generated -->", tmp_path, tables)
     (tmp_path / "tables.json").write_text('{"t": {"render": "plot"}}')
-    with pytest.raises(AR.ConfigError, match="t.render = 'plot': expected one of condition_card"):
+    with pytest.raises(AR.ConfigError, match="t.render = 'plot': expected one of .*condition_card"):
         AR.load_tables(tmp_path)
 
 
