@@ -66,10 +66,11 @@ from __future__ import annotations
 from dcsjax.plots.hyperparameters import heatmap, sensitivity
 from dcsjax.plots.metrics import Metric as Metric
 from dcsjax.plots.metrics import censored, final_mean, metric_over_seeds, reached, summarize
-from dcsjax.plots.runs import distribution, learning_curves, profile
+from dcsjax.plots.runs import band, distribution, learning_curves, profile
 from dcsjax.plots.selection import grid_axes
 
 __all__ = [
+    "band",
     "censored",
     "distribution",
     "final_mean",

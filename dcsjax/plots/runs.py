@@ -1,6 +1,6 @@
 """Figures of runs themselves: :func:`learning_curves` (per-trial bands over runs),
-:func:`distribution` (a metric's distribution over runs) and :func:`profile` (a rate over its
-threshold)."""
+:func:`distribution` (a metric's distribution over runs), :func:`profile` (a rate over its
+threshold) and :func:`band` (a curve of runs measured at their own points, with its band)."""
 
 from __future__ import annotations
 
@@ -247,6 +247,37 @@ def profile(prof: Mapping, *, label: str | None = None, xlabel: str = "threshold
     ax.set_ylim(-0.02, 1.02)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("fraction of runs that pass (95 % Wilson band)")
+    if label:
+        ax.legend(fontsize=8)
+    return ax
+
+
+def band(
+    curve: Mapping,
+    *,
+    label: str | None = None,
+    xlabel: str = "x",
+    ylabel: str = "y",
+    ax=None,
+    log_x: bool = False,
+):
+    """Draw a curve with its band: a :func:`dcsjax.stats.band_over` (the middle quantile over
+    runs, the band between the outer ones) or a :func:`dcsjax.stats.fraction_over` (a fraction
+    of runs and its Wilson band); the line is ``ax.lines[i]`` (``gid="band"``). Grid points no
+    run measured are left out. Returns the Axes."""
+    for key in ("grid", "low", "mid", "high"):
+        if key not in curve:
+            raise ConfigError(
+                f"band: missing {key!r} (give dcsjax.stats.band_over's or fraction_over's)"
+            )
+    x, lo, mid, hi = (np.asarray(curve[k], np.float64) for k in ("grid", "low", "mid", "high"))
+    ax = new_ax(ax)
+    (line,) = ax.plot(x, mid, lw=1.8, label=label, gid="band")
+    ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if log_x:
+        ax.set_xscale("log")
     if label:
         ax.legend(fontsize=8)
     return ax

@@ -19,7 +19,8 @@ What it offers
   discovery rate), for p-values of any shape.
 * Planning: :func:`seeds_needed` and :func:`power` for a two-sample t test or two proportions.
 * Learning curves: :func:`moving_average`, :func:`quantile_band`, :func:`learning_curve_band`;
-  :func:`lasting_start` (a run's final streak of passing checks).
+  :func:`lasting_start` (a run's final streak of passing checks); runs measured at their own
+  points (env steps) on one grid: :func:`on_grid`, :func:`band_over`, :func:`fraction_over`.
 * :func:`iqm`, the interquartile mean.
 
 Every resampling function takes ``seed`` (an ``int`` or a ``numpy.random.Generator``); the same
@@ -53,7 +54,15 @@ Layout
 
 from dcsjax.stats.base import Estimate, TestResult
 from dcsjax.stats.bootstrap import bootstrap_ci, difference_ci, iqm
-from dcsjax.stats.curves import lasting_start, learning_curve_band, moving_average, quantile_band
+from dcsjax.stats.curves import (
+    band_over,
+    fraction_over,
+    lasting_start,
+    learning_curve_band,
+    moving_average,
+    on_grid,
+    quantile_band,
+)
 from dcsjax.stats.multiple_testing import benjamini_hochberg, holm
 from dcsjax.stats.planning import power, seeds_needed
 from dcsjax.stats.rates import (
@@ -68,10 +77,12 @@ from dcsjax.stats.two_sample import mann_whitney, probability_of_improvement, we
 __all__ = [
     "Estimate",
     "TestResult",
+    "band_over",
     "benjamini_hochberg",
     "bootstrap_ci",
     "clopper_pearson_interval",
     "difference_ci",
+    "fraction_over",
     "holm",
     "iqm",
     "lasting_start",
@@ -79,6 +90,7 @@ __all__ = [
     "mann_whitney",
     "moving_average",
     "newcombe_interval",
+    "on_grid",
     "power",
     "probability_of_improvement",
     "quantile_band",

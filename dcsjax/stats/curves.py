@@ -1,6 +1,8 @@
 """Learning curves over seeds: :func:`moving_average`, :func:`quantile_band` and
-:func:`learning_curve_band` (NaN-aware, so diverged seeds drop out visibly), and
-:func:`lasting_start` (where a run's final streak of passing checks starts)."""
+:func:`learning_curve_band` (NaN-aware, so diverged seeds drop out visibly),
+:func:`lasting_start` (where a run's final streak of passing checks starts), and curves of runs
+measured at their own points (e.g. env steps) on one grid: :func:`on_grid`, :func:`band_over`
+(quantiles) and :func:`fraction_over` (a fraction with its Wilson interval)."""
 
 from __future__ import annotations
 
@@ -9,9 +11,18 @@ import warnings
 import numpy as np
 
 from dcsjax.stats.base import as_numbers
+from dcsjax.stats.rates import wilson_interval
 from dcsjax.validation import ConfigError, check_int, check_real
 
-__all__ = ["lasting_start", "learning_curve_band", "moving_average", "quantile_band"]
+__all__ = [
+    "band_over",
+    "fraction_over",
+    "lasting_start",
+    "learning_curve_band",
+    "moving_average",
+    "on_grid",
+    "quantile_band",
+]
 
 
 def moving_average(x: np.ndarray, window: int, axis: int = -1) -> np.ndarray:
@@ -87,3 +98,59 @@ def lasting_start(passes, valid=None, at_least: int = 3) -> np.ndarray:
     length = streak.sum(1)  # the streak is a suffix of the valid checks
     first = np.where(streak.any(1), streak.argmax(1), -1)
     return np.where(length >= at_least, first, -1)
+
+
+def on_grid(x, y, grid) -> np.ndarray:
+    """Runs measured at their own points, carried onto one grid: ``x`` and ``y`` are
+    ``(runs, points)`` (each run's ``x`` increasing; NaN marks a point it did not measure),
+    ``grid`` increasing; returns ``(runs, len(grid))``, each run's ``y`` at its last point with
+    ``x <= grid``. [decision] Step-wise, not interpolated: a cumulative count or a check's
+    verdict holds until the next measurement. NaN before a run's first point and beyond its
+    last one (a run is never extrapolated)."""
+    x, y = np.asarray(x, np.float64), np.asarray(y, np.float64)
+    grid = np.asarray(grid, np.float64)
+    if x.ndim != 2 or x.shape != y.shape:
+        raise ConfigError(f"on_grid: x {x.shape} and y {y.shape} must be equal (runs, points)")
+    if grid.ndim != 1 or not np.all(np.diff(grid) > 0):
+        raise ConfigError("on_grid: grid must be a strictly increasing 1-d array")
+    out = np.full((x.shape[0], grid.size), np.nan)
+    for r in range(x.shape[0]):
+        ok = np.isfinite(x[r])
+        xr, yr = x[r, ok], y[r, ok]
+        if not xr.size:
+            continue
+        if np.any(np.diff(xr) < 0):
+            raise ConfigError(f"on_grid: run {r}'s x is not increasing")
+        j = np.searchsorted(xr, grid, side="right") - 1
+        inside = (j >= 0) & (grid <= xr[-1])
+        out[r, inside] = yr[j[inside]]
+    return out
+
+
+def band_over(x, y, grid, q=(0.25, 0.5, 0.75)) -> dict[str, np.ndarray]:
+    """The quantiles over runs of ``y`` against ``x`` (:func:`on_grid`): ``{"grid", "low",
+    "mid", "high", "n"}``, ``n`` the runs measured at each grid point (the quantiles are over
+    them)."""
+    g = on_grid(x, y, grid)
+    lo, mid, hi = quantile_band(g, q, axis=0)
+    return {
+        "grid": np.asarray(grid, np.float64),
+        "low": lo,
+        "mid": mid,
+        "high": hi,
+        "n": np.isfinite(g).sum(axis=0),
+    }
+
+
+def fraction_over(x, passed, grid, confidence: float = 0.95) -> dict[str, np.ndarray]:
+    """The fraction of runs whose last verdict (``passed``, boolean, against ``x``:
+    :func:`on_grid`) at each grid point is a pass, with its Wilson interval: ``{"grid",
+    "mid", "low", "high", "n"}`` over the runs measured there (NaN where none is)."""
+    g = on_grid(x, np.where(np.isfinite(np.asarray(x, np.float64)), passed, np.nan), grid)
+    n = np.isfinite(g).sum(axis=0)
+    k = np.nansum(g, axis=0)
+    mid, lo, hi = (np.full(n.shape, np.nan) for _ in range(3))
+    for i in np.flatnonzero(n):
+        mid[i] = k[i] / n[i]
+        lo[i], hi[i] = wilson_interval(int(k[i]), int(n[i]), confidence)
+    return {"grid": np.asarray(grid, np.float64), "low": lo, "mid": mid, "high": hi, "n": n}

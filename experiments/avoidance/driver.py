@@ -133,8 +133,10 @@ def run(
                 learn=True,
                 record=True,
             )
-            trials = np.asarray(carry["trial"])[:n_real]
-            ev = {"chunk": chunk, "trials": trials.tolist()}
+            trials = np.asarray(carry["trial"])[:n_real]  # waits for the chunk
+            # the chunk's training time, without its evaluation and check: the throughput with
+            # learning and the wall time to the first passing check (summary.training_cost)
+            ev = {"chunk": chunk, "trials": trials.tolist(), "seconds": time.perf_counter() - t0}
             if st.eval_steps > 0:
                 e = prog.evaluate(carry, eval_keys(skeys, chunk), params)
                 ev.update({k: np.asarray(v)[:n_real].tolist() for k, v in e.items()})

@@ -19,6 +19,7 @@ import platform
 import subprocess
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from dcsjax.results import pad_last_axis
@@ -164,6 +165,64 @@ def _check_arrays(c, evals, at, keep, arrays: dict, dims: dict, summary: dict) -
     }
 
 
+def env_steps_done(steps: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Per run, the env steps (driving steps, the trial records' ``steps``) of the trials it
+    had finished at each trial count of ``at`` (``(run, k)``; counts beyond the records are
+    clipped). [decision] A DCS run's env steps at an evaluation count its finished trials: the
+    trial in progress (at most ``run.max_trial_steps``) is not in them."""
+    steps = np.clip(np.nan_to_num(np.asarray(steps, np.float64)), 0, None)
+    before = np.concatenate([np.zeros((steps.shape[0], 1)), np.cumsum(steps, axis=1)], axis=1)
+    at = np.clip(np.asarray(at), 0, steps.shape[1])
+    return np.take_along_axis(before, at, axis=1)
+
+
+def training_cost(c, evals, at, arrays: dict, dims: dict, summary: dict) -> None:
+    """What training costs the runs, as a baseline's summary gives it
+    (:mod:`experiments.baselines`): ``summary["training"]`` with the throughput with learning
+    (env steps per second over the chunks after the first, which compiles: their training time
+    without the evaluations and checks, all runs of the program together), the learned
+    parameters of one run's network at capacity (centers, lateral weights and output weights,
+    ``controller.n_max`` units: [decision] every slot counts, as every seed fills its units),
+    the bytes of one run's training state (agent, optimizer, traces, robot; without the trial
+    records, counted apart as ``record_bytes_per_seed``); and ``seconds_to_first_check`` per run
+    (the training time until the chunk of its first check that met the criterion; NaN where
+    none did). Nothing for a run from before its chunks were timed (no ``seconds`` in its
+    evaluations)."""
+    if not evals or any("seconds" not in e for e in evals):
+        return
+    n = int(np.asarray(c["trial"]).shape[0])
+    seconds = np.array([e["seconds"] for e in evals], np.float64)
+    done = env_steps_done(arrays["steps"], at).sum(axis=0)  # all runs, at each chunk's end
+    timed = slice(1, None) if seconds.size > 1 else slice(None)
+    steps_timed = done[-1] - (done[0] if seconds.size > 1 else 0.0)
+    net = c["agent"].net
+
+    def per_run(tree) -> float:
+        return sum(np.asarray(x).size for x in jax.tree.leaves(tree)) / n
+
+    def bytes_per_run(tree) -> float:
+        return sum(np.asarray(x).nbytes for x in jax.tree.leaves(tree)) / n
+
+    state = {k: v for k, v in c.items() if k != "buffer"}
+    summary["training"] = {
+        "env_steps_per_second": float(steps_timed / max(seconds[timed].sum(), 1e-9)),
+        "seconds": float(seconds.sum()),
+        "parameters_per_seed": int(per_run((net.centers, net.lateral, net.outputs))),
+        "state_bytes_per_seed": bytes_per_run(state),
+        "record_bytes_per_seed": bytes_per_run(c["buffer"]),
+    }
+    if "trials_to_first_check" in arrays:
+        cols = [i for i, e in enumerate(evals) if "check" in e]
+        elapsed = np.cumsum(seconds)[cols]
+        first = np.where(
+            arrays["check_meets"].any(1), arrays["check_meets"].astype(bool).argmax(1), -1
+        )
+        arrays["seconds_to_first_check"] = np.where(
+            first >= 0, elapsed[np.maximum(first, 0)], np.nan
+        )
+        dims["seconds_to_first_check"] = ["seed"]
+
+
 def eval_table(evals: list[dict], n_seeds: int, trials: int):
     """``(eval_trials[seed, eval], keep[seed, eval], last[seed])``: the trial counts at each
     evaluation, which evaluations count for each run, and each run's last counted one."""
@@ -260,6 +319,7 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
     }
     if any("check" in e for e in evals):
         _check_arrays(c, evals, at, keep, arrays, dims, summary)
+    training_cost(c, evals, at, arrays, dims, summary)
     if "final" in run:
         final_arrays(run, cfg, arrays, dims, summary)
     crit = cfg["criterion"]

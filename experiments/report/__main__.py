@@ -5,6 +5,7 @@ point of a sweep) from the final evaluation, and realistic vs idealized sonar as
     python -m experiments.report runs/p256r runs/p256i runs/sw96 --json runs/report.json
     python -m experiments.report runs/prior_rules runs/prior_pre --versus runs/best128r
     python -m experiments.report runs/g96 --checks 10   # and the periodic checks
+    python -m experiments.report runs/dcs32 runs/ppo32 --curves runs/curves.png
     python -m experiments.report runs/g96 --interim     # a sweep still running
     python -m experiments.report runs/best128r --archive best128r --use confirmation \
         --what "the best setting, realistic sonar"      # results/best128r/ and the ledger
@@ -69,6 +70,13 @@ def main(argv=None) -> int:
         metavar="PNG",
         help="also draw the conditions' threshold profiles (the fraction useful over the speed "
         "and the collision threshold) into this file",
+    )
+    ap.add_argument(
+        "--curves",
+        type=Path,
+        metavar="PNG",
+        help="also draw the conditions' learning curves against env steps (the fraction of "
+        "seeds passing the periodic check, the training collisions so far) into this file",
     )
     ap.add_argument(
         "--lasting-checks",
@@ -142,6 +150,10 @@ def main(argv=None) -> int:
         from experiments.report.drawing import write_profiles
 
         print(f"threshold profiles: {write_profiles(record['conditions'], args.profiles)}")
+    if args.curves is not None and record.get("conditions"):
+        from experiments.report.drawing import write_curves
+
+        print(f"learning curves: {write_curves(record['conditions'], args.curves)}")
     if args.archive is not None:
         try:
             warnings = archive_run(

@@ -36,6 +36,18 @@ def _interval(e, fmt="{:.2f}") -> str:
     return (fmt + " [" + fmt + ", " + fmt + "]").format(*e)
 
 
+def _training_cells(t: dict | None) -> list[str]:
+    """The cost table's throughput, parameters and state per seed (dashes where the run has
+    no record of them)."""
+    if t is None:
+        return ["—"] * 3
+    return [
+        f"{t['env_steps_per_second']:,.0f}",
+        f"{t['parameters_per_seed']:,}",
+        f"{t['state_bytes_per_seed'] / 1e3:,.0f} kB",
+    ]
+
+
 def _med(q, fmt="{:.2f}") -> str:
     return "—" if q is None else (fmt + " [" + fmt + ", " + fmt + "]").format(q[1], q[0], q[2])
 
@@ -367,8 +379,10 @@ def markdown(
                 _med(r["collisions_total"], "{:.0f}"),
                 _med(r["collisions_to_first_check"], "{:.0f}"),
                 _med(r.get("env_steps_to_first_check"), "{:,.0f}"),
+                _med(r.get("seconds_to_first_check"), "{:,.0f}"),
                 f"{f['k']} of {f['n']}",
                 pct(r["useful_and_lasting"]) if "useful_and_lasting" in r else "—",
+                *_training_cells(r.get("training")),
             ]
         )
     text += "\n\n" + markdown_table(
@@ -377,8 +391,12 @@ def markdown(
             "training collisions, whole run: median [IQR]",
             "until the first passing check (seeds that passed one)",
             "env steps until the first passing check",
+            "seconds of training until it",
             "seeds that passed a check",
             "useful at end and lasting",
+            "env steps / s with learning (all seeds, this run's machine)",
+            "parameters per seed",
+            "training state per seed",
         ],
         cost,
     )

@@ -62,7 +62,9 @@ from pathlib import Path
 import numpy as np
 
 from dcsjax.stats import (
+    band_over,
     difference_ci,
+    fraction_over,
     holm,
     lasting_start,
     mann_whitney,
@@ -76,7 +78,7 @@ from dcsjax.validation import ConfigError
 from experiments.avoidance.datasets import load
 from experiments.avoidance.rooms import levels, load_rooms, rooms_summary
 from experiments.avoidance.streams import SEEDS
-from experiments.avoidance.summary import LASTING_CHECKS, TRAPPED_RUN
+from experiments.avoidance.summary import LASTING_CHECKS, TRAPPED_RUN, env_steps_done
 
 # the science issue's goal: a useful policy, faster than the criterion's 0.1 m/s
 GOAL_SPEED = 0.2  # m/s, mean action, test world, final evaluation
@@ -134,10 +136,55 @@ def env_steps_to_first_check(ds) -> np.ndarray:
         return np.where(x >= 0, x, np.nan)
     if "trials_to_first_check" not in ds:
         return np.full(ds.sizes["seed"], np.nan)
-    t = ds["trials_to_first_check"].values
-    steps = np.clip(np.nan_to_num(ds["steps"].values.astype(np.float64)), 0, None)
-    upto = np.arange(steps.shape[1])[None, :] < np.where(t >= 0, t, 0)[:, None]
-    return np.where(t >= 0, (steps * upto).sum(axis=1), np.nan)
+    t = ds["trials_to_first_check"].values[:, None]
+    return np.where(t >= 0, env_steps_done(ds["steps"].values, np.maximum(t, 0)), np.nan)[:, 0]
+
+
+def check_costs(ds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per seed and periodic check ``(seed, check)``: the env steps and the training collisions
+    before it, and whether it met the criterion; NaN (steps, collisions) where the seed had
+    finished before the check. A DCS run counts its finished trials' steps and collisions
+    (:func:`experiments.avoidance.summary.env_steps_done`), a baseline its env counters."""
+    meets = ds["check_meets"].values.astype(bool)
+    if "check_env_steps" in ds:  # a baseline: every check is kept
+        x = ds["check_env_steps"].values.astype(np.float64)
+        return x, ds["check_train_collisions"].values.astype(np.float64), meets
+    at = ds["check_trials"].values
+    kept = at >= 0
+    x = np.where(kept, env_steps_done(ds["steps"].values, np.maximum(at, 0)), np.nan)
+    c = np.where(kept, env_steps_done(ds["collided"].values, np.maximum(at, 0)), np.nan)
+    return x, c, meets
+
+
+CURVE_POINTS = 60  # [decision] grid points of a condition's learning curves
+
+
+def curves(ds) -> dict[str, dict] | None:
+    """A condition's learning curves against env steps (its own grid of ``CURVE_POINTS`` from
+    0 to the furthest check): the fraction of seeds whose last periodic check met the criterion
+    (Wilson band) and the cumulative training collisions (median and IQR over seeds), each as
+    :func:`dcsjax.stats.fraction_over` / :func:`~dcsjax.stats.band_over` gives it, in lists;
+    None without periodic checks."""
+    if "check_meets" not in ds:
+        return None
+    x, c, meets = check_costs(ds)
+    if not np.isfinite(x).any():
+        return None
+    grid = np.linspace(0.0, float(np.nanmax(x)), CURVE_POINTS)
+    as_lists = lambda p: {k: [float(v) for v in a] for k, a in p.items()}  # noqa: E731
+    return {
+        "passing": as_lists(fraction_over(x, meets, grid)),
+        "collisions": as_lists(band_over(x, c, grid)),
+    }
+
+
+def training_of(ds) -> dict | None:
+    """A run's training cost from its summary (``summary["training"]`` of a DCS run or a
+    baseline): env steps per second with learning, parameters and bytes of state per seed;
+    None for a run from before it was recorded, or a sweep's grid point."""
+    t = json.loads(ds.attrs.get("summary", "{}")).get("training") or {}
+    keys = ("env_steps_per_second", "parameters_per_seed", "state_bytes_per_seed")
+    return {k: t[k] for k in keys} if all(k in t for k in keys) else None
 
 
 def _est(e) -> list[float]:
@@ -272,6 +319,9 @@ def row(
     out["collisions_to_first_check"] = _q(upto[passed]) if passed.any() else None
     out["first_check_passed"] = _frac(passed)
     out["env_steps_to_first_check"] = _q(env_steps_to_first_check(ds))
+    if "seconds_to_first_check" in ds:
+        out["seconds_to_first_check"] = _q(ds["seconds_to_first_check"].values)
+    out["training"] = training_of(ds)
     if "check_meets" in ds:
         at = ds["check_trials"].values
         j = lasting_start(ds["check_meets"].values.astype(bool), at >= 0, lasting_checks)
@@ -282,6 +332,7 @@ def row(
         out["useful_and_lasting"] = _frac(good & (t >= 0))
     if "check_trials" in ds:
         out["checks"] = check_progress(ds, goal_speed, goal_collisions)
+        out["curves"] = curves(ds)
     return out
 
 

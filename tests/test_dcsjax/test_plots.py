@@ -453,3 +453,23 @@ def test_profile_draws_the_curve_and_its_band():
     plt.close(ax.figure)
     with pytest.raises(ConfigError, match="fraction"):
         plots.profile({"threshold": [0.0]})
+
+
+def test_band_draws_the_middle_line_and_the_band_between_the_outer_ones():
+    import matplotlib.pyplot as plt
+
+    from dcsjax import plots
+    from dcsjax.stats import band_over
+
+    x = np.array([[0.0, 1.0, 2.0], [0.0, 1.0, 2.0], [0.0, 1.0, 2.0]])
+    y = np.array([[0.0, 1.0, 2.0], [0.0, 2.0, 4.0], [0.0, 3.0, 6.0]])
+    curve = band_over(x, y, [0.0, 1.0, 2.0])
+    ax = plots.band(curve, label="A", xlabel="env steps")
+    (line,) = ax.get_lines()
+    np.testing.assert_allclose(line.get_ydata(), [0.0, 2.0, 4.0])  # the median run
+    edge = ax.collections[0].get_paths()[0].vertices
+    assert edge[:, 1].max() == pytest.approx(5.0)  # the 75th percentile of 2, 4, 6
+    assert ax.get_xlabel() == "env steps"
+    plt.close(ax.figure)
+    with pytest.raises(ConfigError, match="'mid'"):
+        plots.band({"grid": [0.0], "low": [0.0], "high": [0.0]})

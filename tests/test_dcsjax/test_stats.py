@@ -663,3 +663,33 @@ def test_lasting_start_is_the_final_streak_of_passing_checks():
         lasting_start(passes, valid, 0)
     with pytest.raises(ConfigError, match="valid has shape"):
         lasting_start(passes, valid[:, :2])
+
+
+def test_curves_of_runs_measured_at_their_own_points_hand_worked():
+    """on_grid carries each run's last value at or before a grid point (never beyond its last
+    point); band_over and fraction_over summarise the runs measured there."""
+    x = np.array([[0.0, 10.0, 20.0], [5.0, 15.0, np.nan]])  # run 1 stopped after two points
+    y = np.array([[1.0, 2.0, 3.0], [10.0, 20.0, np.nan]])
+    grid = np.array([0.0, 4.0, 5.0, 12.0, 16.0, 20.0, 25.0])
+    want = np.array(
+        [
+            [1.0, 1.0, 1.0, 2.0, 2.0, 3.0, np.nan],
+            [np.nan, np.nan, 10.0, 10.0, np.nan, np.nan, np.nan],  # 16 is beyond its last x
+        ]
+    )
+    np.testing.assert_array_equal(S.on_grid(x, y, grid), want)
+    b = S.band_over(x, y, grid)
+    np.testing.assert_array_equal(b["n"], [1, 1, 2, 2, 1, 1, 0])
+    np.testing.assert_allclose(b["mid"][:6], [1.0, 1.0, 5.5, 6.0, 2.0, 3.0])
+    np.testing.assert_allclose(b["low"][3], 2.0 + 0.25 * 8.0)  # numpy's linear quantile of 2, 10
+    assert np.isnan(b["mid"][6])
+    passed = np.array([[False, True, True], [True, False, False]])
+    f = S.fraction_over(x, passed, grid)
+    np.testing.assert_allclose(f["mid"][:6], [0.0, 0.0, 0.5, 1.0, 1.0, 1.0])
+    lo, hi = S.wilson_interval(1, 2)
+    assert (f["low"][2], f["high"][2]) == pytest.approx((lo, hi))
+    assert np.isnan(f["mid"][6]) and f["n"][6] == 0
+    with pytest.raises(ConfigError, match="strictly increasing"):
+        S.on_grid(x, y, [1.0, 1.0])
+    with pytest.raises(ConfigError, match="run 0's x is not increasing"):
+        S.on_grid([[2.0, 1.0]], [[0.0, 0.0]], [0.0, 1.0])

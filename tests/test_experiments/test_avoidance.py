@@ -361,3 +361,51 @@ def test_a_results_directory_has_one_writer(tmp_path):
         assert (d / "results.npz").read_bytes() == b"first"
     with claim(out, False, True, {}):  # released: --overwrite works again
         assert not (out / "results.npz").exists()
+
+
+def test_training_cost_counts_the_finished_trials_steps_and_the_chunks_time(tiny_config):
+    """The summary's training cost (throughput with learning, parameters and state per seed,
+    the time to the first passing check) against loops over the run's own records: the chunks'
+    times and trial counts, the trial steps, and the network's size from its configuration."""
+    from experiments.avoidance.summary import env_steps_done, summarize
+
+    cfg = tiny_config(
+        "evaluation.check_episodes=2",
+        "evaluation.check_every=1",
+        "criterion.speed=0.02",
+        "criterion.collisions_per_100m=1e6",
+        trials=8,
+    )
+    out = run(cfg, None)
+    arrays, _, summary = summarize(cfg, out)
+    evals, steps = out["evals"], arrays["steps"]
+    n, n_trials = steps.shape
+    done = np.zeros((n, len(evals)))  # env steps of the finished trials at each chunk's end
+    for s in range(n):
+        for j, e in enumerate(evals):
+            for t in range(min(e["trials"][s], n_trials)):
+                done[s, j] += max(float(np.nan_to_num(steps[s, t])), 0.0)
+    at = np.array([e["trials"] for e in evals]).T
+    np.testing.assert_allclose(env_steps_done(steps, at), done)
+    seconds = [e["seconds"] for e in evals]
+    assert len(evals) > 2 and min(seconds) > 0
+    tr = summary["training"]
+    want = (done[:, -1].sum() - done[:, 0].sum()) / sum(seconds[1:])
+    np.testing.assert_allclose(tr["env_steps_per_second"], want, rtol=1e-9)
+    np.testing.assert_allclose(tr["seconds"], sum(seconds))
+    ctl = A.resolve(cfg).program.ctl
+    n_max, a = cfg["controller"]["n_max"], 2  # the actions: forward and turn velocity
+    # centers, the dense lateral matrix, and the outputs mu, sigma (one per action) and value
+    assert tr["parameters_per_seed"] == n_max * (ctl.obs_dim + n_max + 2 * a + 1)
+    assert tr["state_bytes_per_seed"] >= 4 * tr["parameters_per_seed"]
+    buffer_bytes = sum(np.asarray(x).nbytes for x in jax.tree.leaves(out["carry"]["buffer"]))
+    assert tr["record_bytes_per_seed"] == buffer_bytes / n
+    # the time to the first passing check: the chunks' times summed through that check's chunk
+    meets = arrays["check_meets"].astype(bool)
+    assert meets.any()
+    for s in range(n):
+        if meets[s].any():
+            chunk = [e["chunk"] for e in evals if "check" in e][int(np.argmax(meets[s]))]
+            assert arrays["seconds_to_first_check"][s] == pytest.approx(sum(seconds[: chunk + 1]))
+        else:
+            assert np.isnan(arrays["seconds_to_first_check"][s])

@@ -289,7 +289,14 @@ def test_the_report_reads_a_baseline_run_beside_a_dcs_reference(ppo_run, tmp_pat
 
     _, _, out, ds = ppo_run
     dcs = tmp_path / "dcs"
-    ref = A.train(tiny_config("evaluation.episodes=4"), dcs, plots=False, log=False)
+    ref = A.train(
+        tiny_config(
+            "evaluation.episodes=4", "evaluation.check_episodes=2", "evaluation.check_every=1"
+        ),
+        dcs,
+        plots=False,
+        log=False,
+    )
     rec = record([out], versus_path=dcs)
     row = next(r for r in rec["conditions"] if r.get("learner") == "ppo")
     assert row["trials"] is None and "diverged" not in row
@@ -302,3 +309,41 @@ def test_the_report_reads_a_baseline_run_beside_a_dcs_reference(ppo_run, tmp_pat
     a, b = useful(ds), useful(ref)
     want = newcombe_interval(int(a.sum()), a.size, int(b.sum()), b.size)
     np.testing.assert_allclose(vs["useful_difference"], want)
+
+
+def test_the_learning_curves_put_both_learners_on_env_steps(ppo_run, tmp_path, tiny_config):
+    """The report's learning curves: per seed and check, a DCS run's env steps and training
+    collisions are its finished trials' sums (a loop over its trial records), a baseline's its
+    counters; the curves summarise them on env steps, and --curves draws both learners."""
+    import experiments.avoidance as A
+    from experiments.report import record
+    from experiments.report.__main__ import main
+    from experiments.report.tables import check_costs
+
+    _, _, out, ppo = ppo_run
+    dcs = tmp_path / "dcs"
+    cfg = tiny_config(
+        "evaluation.episodes=2", "evaluation.check_episodes=2", "evaluation.check_every=1"
+    )
+    ds = A.train(cfg, dcs, plots=False, log=False)
+    x, c, meets = check_costs(ds)
+    steps, coll, at = ds["steps"].values, ds["collided"].values, ds["check_trials"].values
+    for s in range(ds.sizes["seed"]):
+        for j in range(at.shape[1]):
+            if at[s, j] < 0:
+                assert np.isnan(x[s, j]) and np.isnan(c[s, j])
+                continue
+            assert x[s, j] == np.nansum(steps[s, : at[s, j]])
+            assert c[s, j] == np.nansum(coll[s, : at[s, j]])
+    x, c, meets = check_costs(ppo)
+    np.testing.assert_array_equal(x, ppo["check_env_steps"].values)
+    rows = {r["learner"]: r for r in record([dcs, out])["conditions"]}
+    ppo_curves = rows["ppo"]["curves"]
+    assert ppo_curves["collisions"]["grid"][-1] == x.max()
+    assert ppo_curves["collisions"]["mid"][0] == 0.0  # check 0: before learning
+    end = ppo_curves["passing"]["mid"][-1]
+    assert end == meets[:, -1].mean()  # every seed's last check is at the budget
+    assert rows["dcs"]["curves"]["passing"]["n"][0] == 0  # no DCS check before learning
+    png = tmp_path / "curves.png"
+    assert main([str(dcs), str(out), "--curves", str(png)]) == 0
+    assert png.stat().st_size > 10_000
