@@ -56,7 +56,15 @@ def parse_args(argv):
         help="a rejax hyper-parameter over the preset, e.g. --hp learning_rate=3e-4",
     )
     add_config_args(ap)
-    return ap.parse_args(argv)
+    args = ap.parse_args(argv)
+    if args.cpu_devices is not None:
+        # the learner's program vmaps rejax's train over the seeds on one device; splitting
+        # them over host devices is not built (and JAX is started by the imports above)
+        ap.error(
+            f"--cpu-devices {args.cpu_devices}: a baseline run is one program on one device "
+            "(rejax's train vmapped over the seeds); drop the option"
+        )
+    return args
 
 
 def _config(args) -> dict:

@@ -237,7 +237,15 @@ class Programs:
 
             return drive_episodes(env, controller, p_sim, None, poses, keys, which, n_steps, False)
 
-        self.init = jax.jit(jax.vmap(algo.init_state))
+        def init(keys):
+            # [decision] strongly typed: rejax's SAC initialises its temperature from a Python
+            # float (a weak type) that its updates make strong, leaf by leaf, so the first
+            # chunks' inputs differed in type and each compiled the whole program again
+            # (15 s a chunk on 2 cores). The values are the same float32 numbers.
+            ts = jax.vmap(algo.init_state)(keys)
+            return jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), ts)
+
+        self.init = jax.jit(init)
         self.chunk = jax.jit(chunk)
         self.episodes = jax.jit(episodes, static_argnames="n_steps")
 

@@ -170,6 +170,11 @@ def test_the_command_line_refuses_before_compiling_with_one_line(tmp_path, capsy
     assert err.startswith("error: ") and "lr" in err and err.count("\n") == 1
     assert main(["--algo", "ppo", "--out", str(out)]) == 2
     assert "--env-steps" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:  # one device: the option is refused, not ignored
+        main(["--algo", "ppo", "--env-steps", "100", "--cpu-devices", "2", "--out", str(out)])
+    assert e.value.code == 2 and "--cpu-devices 2: a baseline run is one program" in (
+        capsys.readouterr().err
+    )
     assert not out.exists()  # nothing was written
 
 
