@@ -7,6 +7,9 @@ import them. Run from the repository root:
   ``python -m experiments.bench.train`` (``--profile``, ``--ab``, ``--n-max``, ``--end-to-end``);
 * :mod:`~experiments.bench.gpu` — the training step's scaling curve on one accelerator, up to
   its memory limit: ``python -m experiments.bench.gpu --out runs/bench/gpu.json``;
+* :mod:`~experiments.bench.learners` — the learners' throughput with learning, DCS against
+  PPO and SAC (rejax) one after the other on one machine:
+  ``python -m experiments.bench.learners --seeds 32``;
 * :mod:`~experiments.bench.simulator` — the simulator's throughput, JAX against NumPy:
   ``python -m experiments.bench.simulator``;
 * :mod:`~experiments.bench.gymnax` — the gymnax client against the simulator's own step:
