@@ -234,8 +234,74 @@ def _versus_table(archive: Path, reference: dict, rows: list[dict]) -> str:
     return markdown_table(head, body)
 
 
+def _costs_table(archive: Path, reference: dict, rows: list[dict], bench: str) -> str:
+    """The learners side by side with what a robot owner pays (``reference`` and ``rows`` as
+    for ``versus_table``, ``bench``: an archived :mod:`experiments.bench.learners` JSON): seeds
+    × budget, useful at the end and its difference from the reference (Newcombe), speed and
+    collisions, the seeds that passed a periodic check, the env steps and training collisions
+    until the first passing one and the collisions over the run (medians), the throughput with
+    learning, parameters and state per seed from the benchmark, and the training time until the
+    first passing check at that throughput. [decision] That time is the env steps until the
+    check over the benchmark's env steps per second, one after the other on one machine at one
+    seed count, for every learner alike: a run's own clock also holds its checks and whatever
+    shared the machine."""
+    from dcsjax.stats import newcombe_interval
+    from experiments.avoidance.summary import markdown_table
+    from experiments.report.formatting import budget, pct
+
+    bench_rec = json.loads((archive / bench).read_text())
+    measured, bench_seeds = bench_rec["learners"], int(bench_rec["seeds"])
+    one = lambda spec: json.loads((archive / spec["record"]).read_text())["conditions"][0]  # noqa: E731
+    ref = one(reference)
+    head = [
+        "learner",
+        "seeds × budget",
+        "**useful at the end**",
+        f"difference from {reference['label']} (95 % Newcombe)",
+        "speed m/s, collisions / 100 m (medians)",
+        "seeds that passed a check",
+        "env steps until the first passing check (median)",
+        "training collisions: until it; whole run (medians)",
+        "env steps / s with learning, all seeds (benchmark)",
+        "training time until the first passing check at that rate",
+        "parameters; training state per seed",
+    ]
+    body = []
+    for spec in [reference, *rows]:
+        row = one(spec)
+        u, r = row["useful_at_end"], ref["useful_at_end"]
+        diff = "—"
+        if spec is not reference:
+            d = newcombe_interval(u["k"], u["n"], r["k"], r["n"])
+            diff = f"{100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}]"
+        m = measured.get(row["learner"])
+        steps = row.get("env_steps_to_first_check")
+        first, total = row.get("collisions_to_first_check"), row["collisions_total"]
+        per_seed = m and m["env_steps_per_second_median"] / bench_seeds  # one seed's rate
+        f = row["first_check_passed"]
+        body.append(
+            [
+                spec["label"],
+                budget(row),
+                f"**{pct(u)}**",
+                diff,
+                f"{row['speed'][1]:.2f}, {row['collisions_per_100m'][1]:.1f}",
+                f"{f['k']} of {f['n']}",
+                "—" if steps is None else f"{steps[1]:,.0f}",
+                f"{'—' if first is None else f'{first[1]:,.0f}'}; {total[1]:,.0f}",
+                "—" if not m else f"{m['env_steps_per_second_median']:,.0f}",
+                "—" if not m or steps is None else f"{steps[1] / per_seed:,.0f} s",
+                "—"
+                if not m
+                else f"{m['parameters_per_seed']:,}; {m['state_bytes_per_seed'] / 1e3:,.0f} kB",
+            ]
+        )
+    return markdown_table(head, body)
+
+
 RENDERERS: dict[str, Callable[..., str]] = {
     "versus_table": _versus_table,
+    "costs_table": _costs_table,
     "condition_card": _condition_card,
     "rooms_summary": _rooms_summary,
     "heldout": _heldout,

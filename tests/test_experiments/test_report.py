@@ -501,3 +501,63 @@ def test_threshold_profiles_against_a_hand_computation(tmp_path, monkeypatch, ca
     png = tmp_path / "p" / "profiles.png"
     assert cli.main([str(tmp_path), "--profiles", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+
+
+def test_the_costs_table_puts_learners_side_by_side_at_the_benchmarks_rate(tmp_path):
+    """costs_table: each learner's archived row beside the reference's, the difference of the
+    useful fractions with Newcombe's interval, and the time to the first passing check as its
+    env steps over one seed's share of the benchmark's rate."""
+    import json
+
+    from dcsjax.stats import newcombe_interval
+    from experiments.report import archive as AR
+
+    def record(name, learner, k, steps, first):
+        row = {
+            "learner": learner,
+            "seeds": 32,
+            "trials": 10000 if learner == "dcs" else None,
+            "env_steps": [1.9e6, 2.0e6, 2.1e6],
+            "useful_at_end": {"k": k, "n": 32, "fraction": k / 32, "wilson95": [0.5, 0.9]},
+            "speed": [0.3, 0.4, 0.5],
+            "collisions_per_100m": [1.0, 2.0, 3.0],
+            "first_check_passed": {"k": 30, "n": 32},
+            "env_steps_to_first_check": steps,
+            "collisions_to_first_check": first,
+            "collisions_total": [900.0, 1000.0, 1100.0],
+        }
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "report.json").write_text(json.dumps({"conditions": [row]}))
+
+    record("dcs", "dcs", 31, [1e5, 2e5, 3e5], [300.0, 400.0, 500.0])
+    record("ppo", "ppo", 20, [3e5, 4e5, 5e5], None)
+    bench = {
+        "seeds": 32,
+        "learners": {
+            "dcs": {
+                "env_steps_per_second_median": 320_000.0,
+                "parameters_per_seed": 1900,
+                "state_bytes_per_seed": 50_000.0,
+            },
+            "ppo": {
+                "env_steps_per_second_median": 64_000.0,
+                "parameters_per_seed": 9669,
+                "state_bytes_per_seed": 124_136.0,
+            },
+        },
+    }
+    (tmp_path / "bench.json").write_text(json.dumps(bench))
+    spec = {
+        "render": "costs_table",
+        "reference": {"record": "dcs/report.json", "label": "DCS"},
+        "rows": [{"record": "ppo/report.json", "label": "PPO"}],
+        "bench": "bench.json",
+    }
+    dcs_line, ppo_line = AR.render(tmp_path, spec).splitlines()[2:]
+    d = newcombe_interval(20, 32, 31, 32)
+    diff = f"{100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}]"
+    # one seed's share: 320,000 / 32 = 10,000 env steps/s, 200,000 steps -> 20 s; PPO 2,000/s
+    assert dcs_line.startswith("| DCS | 32 × 10000 | **97 % [")
+    assert "| 200,000 | 400; 1,000 | 320,000 | 20 s | 1,900; 50 kB |" in dcs_line
+    assert f"| {diff} |" in ppo_line and "| 30 of 32 |" in ppo_line
+    assert "| 400,000 | —; 1,000 | 64,000 | 200 s | 9,669; 124 kB |" in ppo_line
