@@ -57,7 +57,7 @@ SLOW_FIRST = (
     "tests/test_experiments/test_sweep.py",  # 768 s
     "tests/test_notebooks.py",  # 753 s
     "tests/test_experiments/test_avoidance.py",  # 310 s
-    "tests/test_experiments/test_baselines.py",  # ~250 s (under load; new)
+    "tests/test_experiments/test_baselines.py",  # ~300 s (under load)
     "tests/test_sim/test_sim_dynamics.py",  # 273 s
     "tests/test_experiments/test_reliability.py",  # 272 s
     "tests/test_experiments/test_rooms.py",  # 212 s
@@ -66,6 +66,7 @@ SLOW_FIRST = (
     "tests/test_layers.py",  # 140 s
     "tests/test_experiments/test_early_stop.py",  # 140 s
     "tests/test_experiments/test_bench_train.py",  # 137 s
+    "tests/test_experiments/test_bench_learners.py",  # ~90 s (under load; new)
     "tests/test_experiments/test_train_rooms.py",  # 136 s
     "tests/test_experiments/test_prior_knowledge.py",  # 133 s
     "tests/test_sim/test_sim_orient.py",  # 119 s
