@@ -59,21 +59,15 @@ def write_curves(rows: list[dict], path: Path) -> Path:
 
     rows = [r for r in rows if r.get("curves")]
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), layout="constrained", sharex=True)
+    panels = (
+        ("passing", "fraction of seeds passing the periodic check"),
+        ("collisions", "training collisions so far (median, IQR band)"),
+    )
     for r in rows:
-        plots.band(
-            r["curves"]["passing"],
-            label=name(r),
-            xlabel="env steps per seed",
-            ylabel="fraction of seeds passing the periodic check",
-            ax=axes[0],
-        )
-        plots.band(
-            r["curves"]["collisions"],
-            label=name(r),
-            xlabel="env steps per seed",
-            ylabel="training collisions so far (median, IQR band)",
-            ax=axes[1],
-        )
+        for ax, (key, ylabel) in zip(axes, panels):
+            plots.band(
+                r["curves"][key], label=name(r), xlabel="env steps per seed", ylabel=ylabel, ax=ax
+            )
     axes[0].set_ylim(-0.02, 1.02)
     axes[0].set_title("the periodic check (mean action, test world; 95 % Wilson band)")
     axes[1].set_title("what learning costs in collisions")
