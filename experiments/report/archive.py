@@ -186,6 +186,21 @@ def _ledger_table(archive: Path) -> str:
     return markdown_table(head, body)
 
 
+def _condition(archive: Path, spec: dict) -> dict:
+    """The archived report's condition that ``spec`` names: its ``"run"``, else the only one,
+    else the one of the record's own run (its folder's name; a report made with ``--versus``
+    holds its reference's too)."""
+    rows = json.loads((archive / spec["record"]).read_text())["conditions"]
+    want = spec.get("run") or (None if len(rows) == 1 else Path(spec["record"]).parent.name)
+    found = [r for r in rows if want is None or r["run"] == want]
+    if len(found) != 1:
+        raise ConfigError(
+            f"{TABLES}: {spec['record']} holds the conditions {[r['run'] for r in rows]}: "
+            'name one with "run"'
+        )
+    return found[0]
+
+
 def _versus_table(archive: Path, reference: dict, rows: list[dict]) -> str:
     """Archived runs against an archived reference, one row each (``rows``, ``reference``:
     ``{"record": NAME/report.json, "label": TEXT}``): root seed, seeds × budget, useful at
@@ -197,9 +212,8 @@ def _versus_table(archive: Path, reference: dict, rows: list[dict]) -> str:
     from experiments.report.formatting import budget, pct
 
     def one(spec):
-        (row,) = json.loads((archive / spec["record"]).read_text())["conditions"]
         cfg = json.loads((archive / Path(spec["record"]).parent / "config.json").read_text())
-        return row, cfg["config"]["run"]["root_seed"]
+        return _condition(archive, spec), cfg["config"]["run"]["root_seed"]
 
     ref, _ = one(reference)
     head = [
@@ -251,8 +265,7 @@ def _costs_table(archive: Path, reference: dict, rows: list[dict], bench: str) -
 
     bench_rec = json.loads((archive / bench).read_text())
     measured, bench_seeds = bench_rec["learners"], int(bench_rec["seeds"])
-    one = lambda spec: json.loads((archive / spec["record"]).read_text())["conditions"][0]  # noqa: E731
-    ref = one(reference)
+    ref = _condition(archive, reference)
     head = [
         "learner",
         "seeds × budget",
@@ -268,7 +281,7 @@ def _costs_table(archive: Path, reference: dict, rows: list[dict], bench: str) -
     ]
     body = []
     for spec in [reference, *rows]:
-        row = one(spec)
+        row = _condition(archive, spec)
         u, r = row["useful_at_end"], ref["useful_at_end"]
         diff = "—"
         if spec is not reference:

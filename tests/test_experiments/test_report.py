@@ -512,8 +512,9 @@ def test_the_costs_table_puts_learners_side_by_side_at_the_benchmarks_rate(tmp_p
     from dcsjax.stats import newcombe_interval
     from experiments.report import archive as AR
 
-    def record(name, learner, k, steps, first):
+    def record(name, learner, k, steps, first, also=()):
         row = {
+            "run": name,
             "learner": learner,
             "seeds": 32,
             "trials": 10000 if learner == "dcs" else None,
@@ -527,10 +528,13 @@ def test_the_costs_table_puts_learners_side_by_side_at_the_benchmarks_rate(tmp_p
             "collisions_total": [900.0, 1000.0, 1100.0],
         }
         (tmp_path / name).mkdir()
-        (tmp_path / name / "report.json").write_text(json.dumps({"conditions": [row]}))
+        rows = [*also, row]
+        (tmp_path / name / "report.json").write_text(json.dumps({"conditions": rows}))
+        return row
 
-    record("dcs", "dcs", 31, [1e5, 2e5, 3e5], [300.0, 400.0, 500.0])
-    record("ppo", "ppo", 20, [3e5, 4e5, 5e5], None)
+    dcs = record("dcs", "dcs", 31, [1e5, 2e5, 3e5], [300.0, 400.0, 500.0])
+    # a report made with --versus holds its reference too: the record's own run is its row
+    record("ppo", "ppo", 20, [3e5, 4e5, 5e5], None, also=[dcs])
     bench = {
         "seeds": 32,
         "learners": {
@@ -561,3 +565,7 @@ def test_the_costs_table_puts_learners_side_by_side_at_the_benchmarks_rate(tmp_p
     assert "| 200,000 | 400; 1,000 | 320,000 | 20 s | 1,900; 50 kB |" in dcs_line
     assert f"| {diff} |" in ppo_line and "| 30 of 32 |" in ppo_line
     assert "| 400,000 | —; 1,000 | 64,000 | 200 s | 9,669; 124 kB |" in ppo_line
+    spec["rows"][0]["record"] = "dcs/report.json"
+    spec["rows"][0]["run"] = "nope"
+    with pytest.raises(AR.ConfigError, match=r"holds the conditions \['dcs'\]: name one"):
+        AR.render(tmp_path, spec)
