@@ -161,7 +161,7 @@ CURVE_POINTS = 60  # [decision] grid points of a condition's learning curves
 
 def curves(ds) -> dict[str, dict] | None:
     """A condition's learning curves against env steps (its own grid of ``CURVE_POINTS`` from
-    0 to the furthest check): the fraction of seeds whose last periodic check met the criterion
+    0 to where a quarter of the seeds have had their last check): the fraction of seeds whose last periodic check met the criterion
     (Wilson band) and the cumulative training collisions (median and IQR over seeds), each as
     :func:`dcsjax.stats.fraction_over` / :func:`~dcsjax.stats.band_over` gives it, in lists;
     None without periodic checks."""
@@ -170,7 +170,11 @@ def curves(ds) -> dict[str, dict] | None:
     x, c, meets = check_costs(ds)
     if not np.isfinite(x).any():
         return None
-    grid = np.linspace(0.0, float(np.nanmax(x)), CURVE_POINTS)
+    # [decision] the grid ends where a quarter of the seeds have had their last check: a DCS
+    # run's seeds end their trials at different env steps, and beyond that the seeds still
+    # measured (those with long, collision-free trials) would bend the median
+    last = np.nanmax(np.where(np.isfinite(x), x, -np.inf), axis=1)
+    grid = np.linspace(0.0, float(np.percentile(last[np.isfinite(last)], 25)), CURVE_POINTS)
     as_lists = lambda p: {k: [float(v) for v in a] for k, a in p.items()}  # noqa: E731
     return {
         "passing": as_lists(fraction_over(x, meets, grid)),
