@@ -11,7 +11,7 @@ learner's discount is ``reinforce.gamma``. Training steps through
 **The budget** is env steps per seed (driving steps, as a DCS run's ``steps`` count them):
 ``env_steps``, or :func:`budget_of` a DCS run (the median over its seeds of the summed trial
 steps), times a fraction. It is cut into ``checks`` equal chunks of whole iterations of the
-algorithm (so the steps run may exceed the budget by less than a chunk's rounding).
+algorithm (so the steps run may exceed the budget by up to ``checks`` times an iteration).
 
 **The evaluations are the DCS run's** (:func:`experiments.avoidance.program.drive_episodes`,
 the same start poses, keys, steps and criterion): a periodic check (``check_episodes``
@@ -129,7 +129,8 @@ def make_settings(algo: str, env_steps: int, checks: int = DEFAULT_CHECKS, **hyp
             if not isinstance(v, bool):
                 raise ConfigError(f"baseline {name} = {v!r}: must be true or false")
         else:
-            v = float(check_real(f"baseline {name}", v, lo=lo, hi=hi))
+            check_real(f"baseline {name}", v, lo=lo, hi=hi)
+            v = float(v)
         hp[name] = v
     if algo == "ppo" and (hp["num_envs"] * hp["num_steps"]) % hp["num_minibatches"]:
         raise ConfigError(

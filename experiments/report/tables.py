@@ -161,10 +161,10 @@ CURVE_POINTS = 60  # [decision] grid points of a condition's learning curves
 
 def curves(ds) -> dict[str, dict] | None:
     """A condition's learning curves against env steps (its own grid of ``CURVE_POINTS`` from
-    0 to where a quarter of the seeds have had their last check): the fraction of seeds whose last periodic check met the criterion
-    (Wilson band) and the cumulative training collisions (median and IQR over seeds), each as
-    :func:`dcsjax.stats.fraction_over` / :func:`~dcsjax.stats.band_over` gives it, in lists;
-    None without periodic checks."""
+    0 to where a quarter of the seeds have had their last check): the fraction of seeds whose
+    last periodic check met the criterion (Wilson band) and the cumulative training collisions
+    (median and IQR over seeds), each as :func:`dcsjax.stats.fraction_over` /
+    :func:`~dcsjax.stats.band_over` gives it, in lists; None without periodic checks."""
     if "check_meets" not in ds:
         return None
     x, c, meets = check_costs(ds)

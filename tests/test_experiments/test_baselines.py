@@ -161,6 +161,19 @@ def test_bad_settings_are_refused_naming_the_field(kwargs, needle):
         BR.make_settings(**kwargs)
 
 
+def test_good_settings_override_the_preset_with_their_kinds():
+    """Valid hyper-parameters replace the preset's: reals as floats (an integer 0 too), counts
+    as ints, flags as bools; the rest stay the preset's."""
+    s = BR.make_settings(
+        "ppo", 100, 2, learning_rate=3e-4, ent_coef=0, num_envs=32, normalize_observations=False
+    )
+    hp = s["hyper"]
+    assert hp["learning_rate"] == 3e-4 and hp["ent_coef"] == 0.0 and type(hp["ent_coef"]) is float
+    assert hp["num_envs"] == 32 and hp["normalize_observations"] is False
+    assert hp["clip_eps"] == BR.PRESETS["ppo"]["clip_eps"]
+    assert (s["algo"], s["env_steps"], s["checks"]) == ("ppo", 100, 2)
+
+
 def test_the_command_line_refuses_before_compiling_with_one_line(tmp_path, capsys):
     from experiments.baselines.__main__ import main
 
