@@ -25,10 +25,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("dcsjax", "sim", "experiments")
 
-SWEEP = 3
-BENCH = 4  # the benchmarks and profiles, and beside them the reports and the baselines
+SWEEP = 3  # the sweeps, and beside them the baselines (libraries on the experiment library)
+BENCH = 4  # the benchmarks and profiles, and beside them the reports
 # the packages of layer 4: each may use its own modules, not another's
-BESIDE = ("experiments.bench", "experiments.report", "experiments.baselines")
+BESIDE = ("experiments.bench", "experiments.report")
 PROGRAM = 5
 
 
@@ -42,8 +42,8 @@ def _package(module: str) -> str | None:
 
 
 def layer(module: str) -> int:
-    """0: dcsjax, 1: sim, 2: the experiment library, 3: its sweeps, 4: the benchmarks and
-    profiles, the reports and the baselines, 5: a command-line program."""
+    """0: dcsjax, 1: sim, 2: the experiment library, 3: its sweeps and the baselines, 4: the
+    benchmarks and profiles and the reports, 5: a command-line program."""
     top = module.split(".")[0]
     if top == "dcsjax":
         return 0
@@ -51,7 +51,7 @@ def layer(module: str) -> int:
         return 1
     if _in(module, "experiments.avoidance"):
         return 2
-    if _in(module, "experiments.sweep"):
+    if _in(module, "experiments.sweep") or _in(module, "experiments.baselines"):
         return SWEEP
     if _package(module) is not None:
         return BENCH
@@ -133,11 +133,15 @@ def test_the_checker_sees_every_layer():
     assert not layer_allows("experiments.report.compare", "experiments.bench.measure")
     assert not layer_allows("experiments.bench.train", "experiments.report")
     assert layer_allows("experiments.dcs_demo", "experiments.report")
-    assert layer("experiments.baselines.run") == BENCH
+    # the baselines beside the sweeps: on the experiment library, below the benchmarks (which
+    # measure them) and the reports
+    assert layer("experiments.baselines.run") == SWEEP
     assert layer_allows("experiments.baselines.run", "experiments.baselines.adapters")
     assert layer_allows("experiments.baselines.run", "experiments.avoidance.program")
+    assert layer_allows("experiments.bench.learners", "experiments.baselines.run")
     assert not layer_allows("experiments.baselines.run", "experiments.report.tables")
-    assert not layer_allows("experiments.report.tables", "experiments.baselines")
+    assert not layer_allows("experiments.baselines.run", "experiments.bench.measure")
+    assert not layer_allows("experiments.avoidance.setup", "experiments.baselines")
 
 
 # The experiment library read bottom-up, each layer importing only those below it (and its

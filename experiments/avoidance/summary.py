@@ -176,7 +176,7 @@ def env_steps_done(steps: np.ndarray, at: np.ndarray) -> np.ndarray:
     return np.take_along_axis(before, at, axis=1)
 
 
-def training_cost(c, evals, at, arrays: dict, dims: dict, summary: dict) -> None:
+def training_cost(c, evals, at, arrays: dict, summary: dict) -> None:
     """What training costs the runs, as a baseline's summary gives it
     (:mod:`experiments.baselines`): ``summary["training"]`` with the throughput with learning
     (env steps per second over the chunks after the first, which compiles: their training time
@@ -184,10 +184,11 @@ def training_cost(c, evals, at, arrays: dict, dims: dict, summary: dict) -> None
     parameters of one run's network at capacity (centers, lateral weights and output weights,
     ``controller.n_max`` units: [decision] every slot counts, as every seed fills its units),
     the bytes of one run's training state (agent, optimizer, traces, robot; without the trial
-    records, counted apart as ``record_bytes_per_seed``); and ``seconds_to_first_check`` per run
-    (the training time until the chunk of its first check that met the criterion; NaN where
-    none did). Nothing for a run from before its chunks were timed (no ``seconds`` in its
-    evaluations)."""
+    records, counted apart as ``record_bytes_per_seed``); and ``seconds_to_first_check``, a list
+    over the runs (the training time until the chunk of its first check that met the criterion;
+    None where none did). [decision] The times stay in the summary, out of the results arrays, so
+    that a resumed run's arrays are the uninterrupted run's bit for bit. Nothing for a run from
+    before its chunks were timed (no ``seconds`` in its evaluations)."""
     if not evals or any("seconds" not in e for e in evals):
         return
     n = int(np.asarray(c["trial"]).shape[0])
@@ -217,10 +218,9 @@ def training_cost(c, evals, at, arrays: dict, dims: dict, summary: dict) -> None
         first = np.where(
             arrays["check_meets"].any(1), arrays["check_meets"].astype(bool).argmax(1), -1
         )
-        arrays["seconds_to_first_check"] = np.where(
-            first >= 0, elapsed[np.maximum(first, 0)], np.nan
-        )
-        dims["seconds_to_first_check"] = ["seed"]
+        summary["training"]["seconds_to_first_check"] = [
+            float(elapsed[j]) if j >= 0 else None for j in first
+        ]
 
 
 def eval_table(evals: list[dict], n_seeds: int, trials: int):
@@ -319,7 +319,7 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
     }
     if any("check" in e for e in evals):
         _check_arrays(c, evals, at, keep, arrays, dims, summary)
-    training_cost(c, evals, at, arrays, dims, summary)
+    training_cost(c, evals, at, arrays, summary)
     if "final" in run:
         final_arrays(run, cfg, arrays, dims, summary)
     crit = cfg["criterion"]

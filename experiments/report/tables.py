@@ -182,6 +182,17 @@ def curves(ds) -> dict[str, dict] | None:
     }
 
 
+def seconds_to_first_check(ds) -> np.ndarray | None:
+    """Per seed, the training time until its first passing check (NaN where none passed): a
+    baseline's dataset variable, a DCS run's summary (it keeps times out of its arrays); None
+    where the run recorded none."""
+    if "seconds_to_first_check" in ds:
+        return np.asarray(ds["seconds_to_first_check"].values, np.float64)
+    t = json.loads(ds.attrs.get("summary", "{}")).get("training") or {}
+    s = t.get("seconds_to_first_check")
+    return None if s is None else np.array([np.nan if x is None else x for x in s], np.float64)
+
+
 def training_of(ds) -> dict | None:
     """A run's training cost from its summary (``summary["training"]`` of a DCS run or a
     baseline): env steps per second with learning, parameters and bytes of state per seed;
@@ -323,8 +334,9 @@ def row(
     out["collisions_to_first_check"] = _q(upto[passed]) if passed.any() else None
     out["first_check_passed"] = _frac(passed)
     out["env_steps_to_first_check"] = _q(env_steps_to_first_check(ds))
-    if "seconds_to_first_check" in ds:
-        out["seconds_to_first_check"] = _q(ds["seconds_to_first_check"].values)
+    seconds = seconds_to_first_check(ds)
+    if seconds is not None:
+        out["seconds_to_first_check"] = _q(seconds)
     out["training"] = training_of(ds)
     if "check_meets" in ds:
         at = ds["check_trials"].values

@@ -142,7 +142,11 @@ def test_resume_is_bit_identical(tmp_path, tiny_config):
         run(cfg, b, stop_after_chunks=1)  # "killed" after one chunk
     resumed = run(cfg, b, resume=True)
     assert len(full["evals"]) >= 2
-    assert full["evals"] == resumed["evals"]
+
+    def untimed(evals):  # a chunk's training time is a measurement, not a result
+        return [{k: v for k, v in e.items() if k != "seconds"} for e in evals]
+
+    assert untimed(full["evals"]) == untimed(resumed["evals"])
     for x, y in zip(jax.tree.leaves(full["carry"]), jax.tree.leaves(resumed["carry"])):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     # Resuming a finished run changes nothing (e.g. killed after the last checkpoint).
@@ -406,6 +410,7 @@ def test_training_cost_counts_the_finished_trials_steps_and_the_chunks_time(tiny
     for s in range(n):
         if meets[s].any():
             chunk = [e["chunk"] for e in evals if "check" in e][int(np.argmax(meets[s]))]
-            assert arrays["seconds_to_first_check"][s] == pytest.approx(sum(seconds[: chunk + 1]))
+            assert tr["seconds_to_first_check"][s] == pytest.approx(sum(seconds[: chunk + 1]))
         else:
-            assert np.isnan(arrays["seconds_to_first_check"][s])
+            assert tr["seconds_to_first_check"][s] is None
+    assert "seconds_to_first_check" not in arrays  # times stay out of the results arrays

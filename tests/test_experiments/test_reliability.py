@@ -697,8 +697,10 @@ def test_sigkill_then_resume_is_bit_identical(cli_env, tmp_path):
     arrays_identical(ref, out)
     a = json.loads((ref / "summary.json").read_text())
     b = json.loads((out / "summary.json").read_text())
-    for s in (a, b):  # wall times differ
+    for s in (a, b):  # wall times and the throughput measured with them differ
         s.pop("wall_seconds")
+        for k in ("env_steps_per_second", "seconds", "seconds_to_first_check"):
+            s["training"].pop(k, None)
         assert "final_evaluation" not in s
     assert a == b
 
