@@ -33,7 +33,7 @@ from experiments.avoidance.datasets import explain, load_agents
 from experiments.avoidance.outdir import claim
 from experiments.avoidance.program import EVAL_VARS
 from experiments.avoidance.setup import resolve
-from experiments.avoidance.summary import provenance, summarize
+from experiments.avoidance.summary import provenance, summarize, write_results
 
 
 def make_config(config: dict | str | Path | None = None, **settings) -> dict:
@@ -103,13 +103,8 @@ def train(
             handle_sigint=handle_sigint,
         )
         arrays, meta, summary = summarize(cfg, run)
-        meta["attrs"].update(
-            {k: v if isinstance(v, str) else json.dumps(v) for k, v in prov.items()}
-        )
-        meta["attrs"]["summary"] = json.dumps(summary)
+        write_results(odir, arrays, meta, summary, prov)
         if odir is not None:
-            R.save_arrays(odir / "results", arrays, meta)
-            R.atomic_write_text(odir / "summary.json", json.dumps(summary, indent=1))
             if plots:
                 from experiments.avoidance.figures import write_run_plots
 

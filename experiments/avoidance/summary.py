@@ -15,6 +15,7 @@ progress line of the driver counts with the same rule (:func:`criterion_counts`)
 
 from __future__ import annotations
 
+import json
 import platform
 import subprocess
 from pathlib import Path
@@ -22,6 +23,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from dcsjax import results as R
 from dcsjax.results import pad_last_axis
 from dcsjax.stats import lasting_start, wilson_interval
 from experiments.avoidance.program import EVAL_VARS, TRIAL_VARS
@@ -136,7 +138,7 @@ def _check_arrays(c, evals, at, keep, arrays: dict, dims: dict, summary: dict) -
     idx = np.arange(n)
     # a lasting pass: the last LASTING_CHECKS or more kept checks all meet the criterion
     starts = {
-        "first": np.where(meets.any(1), meets.argmax(1), -1),
+        "first": first_true(meets),
         "lasting": lasting_start(meets, kept, LASTING_CHECKS),
     }
     for name, j in starts.items():
@@ -148,21 +150,32 @@ def _check_arrays(c, evals, at, keep, arrays: dict, dims: dict, summary: dict) -
     for k in ("trials_to_first_check", "trials_to_lasting_check", "stopped_early"):
         dims[k] = ["seed"]
 
-    def quartiles(x):
-        x = x[x >= 0]
-        return np.percentile(x, [25, 50, 75]).tolist() if x.size else None
-
     k_stop = int(stopped.sum())
     summary["checks"] = {
         "number": n_checks,
         "fraction_met_at_a_check": float((arrays["trials_to_first_check"] >= 0).mean()),
-        "trials_to_first_check_quartiles": quartiles(arrays["trials_to_first_check"]),
+        "trials_to_first_check_quartiles": reached_quartiles(arrays["trials_to_first_check"]),
         "lasting_checks": LASTING_CHECKS,
         "fraction_lasting": float((arrays["trials_to_lasting_check"] >= 0).mean()),
-        "trials_to_lasting_check_quartiles": quartiles(arrays["trials_to_lasting_check"]),
+        "trials_to_lasting_check_quartiles": reached_quartiles(arrays["trials_to_lasting_check"]),
         "fraction_stopped_early": k_stop / n,
         "fraction_stopped_early_wilson95": list(wilson_interval(k_stop, n)),
     }
+
+
+def first_true(mask: np.ndarray) -> np.ndarray:
+    """Per run (rows of ``mask``), the index of its first true entry (e.g. its first check that
+    met the criterion); -1 where none is."""
+    mask = np.asarray(mask, bool)
+    return np.where(mask.any(1), mask.argmax(1), -1)
+
+
+def reached_quartiles(x) -> list[float] | None:
+    """The quartiles of the runs' counts that were reached (``x >= 0``; -1 marks a run that
+    never got there); None when none was."""
+    x = np.asarray(x)
+    x = x[x >= 0]
+    return np.percentile(x, [25, 50, 75]).tolist() if x.size else None
 
 
 def env_steps_done(steps: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -196,31 +209,34 @@ def training_cost(c, evals, at, arrays: dict, summary: dict) -> None:
     done = env_steps_done(arrays["steps"], at).sum(axis=0)  # all runs, at each chunk's end
     timed = slice(1, None) if seconds.size > 1 else slice(None)
     steps_timed = done[-1] - (done[0] if seconds.size > 1 else 0.0)
-    net = c["agent"].net
-
-    def per_run(tree) -> float:
-        return sum(np.asarray(x).size for x in jax.tree.leaves(tree)) / n
-
-    def bytes_per_run(tree) -> float:
-        return sum(np.asarray(x).nbytes for x in jax.tree.leaves(tree)) / n
-
-    state = {k: v for k, v in c.items() if k != "buffer"}
     summary["training"] = {
         "env_steps_per_second": float(steps_timed / max(seconds[timed].sum(), 1e-9)),
         "seconds": float(seconds.sum()),
-        "parameters_per_seed": int(per_run((net.centers, net.lateral, net.outputs))),
-        "state_bytes_per_seed": bytes_per_run(state),
-        "record_bytes_per_seed": bytes_per_run(c["buffer"]),
+        **training_sizes(c, n),
     }
     if "trials_to_first_check" in arrays:
         cols = [i for i, e in enumerate(evals) if "check" in e]
         elapsed = np.cumsum(seconds)[cols]
-        first = np.where(
-            arrays["check_meets"].any(1), arrays["check_meets"].astype(bool).argmax(1), -1
-        )
         summary["training"]["seconds_to_first_check"] = [
-            float(elapsed[j]) if j >= 0 else None for j in first
+            float(elapsed[j]) if j >= 0 else None for j in first_true(arrays["check_meets"])
         ]
+
+
+def training_sizes(carry, n: int) -> dict:
+    """Per run of a DCS carry of ``n`` runs: the learned parameters of its network at capacity
+    (centers, lateral weights, output weights of all ``controller.n_max`` slots), the bytes of
+    its training state without the trial records, and those of the records."""
+    net = carry["agent"].net
+
+    def total(tree, attr: str) -> float:
+        return sum(getattr(np.asarray(x), attr) for x in jax.tree.leaves(tree)) / n
+
+    state = {k: v for k, v in carry.items() if k != "buffer"}
+    return {
+        "parameters_per_seed": int(total((net.centers, net.lateral, net.outputs), "size")),
+        "state_bytes_per_seed": total(state, "nbytes"),
+        "record_bytes_per_seed": total(carry["buffer"], "nbytes"),
+    }
 
 
 def eval_table(evals: list[dict], n_seeds: int, trials: int):
@@ -275,7 +291,7 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
     meets = arrays.get("eval_meets", np.zeros((n, max(n_e, 1)), bool)).astype(bool)
     idx = np.arange(n)
     learned = meets[idx, last] if n_e else np.zeros(n, bool)
-    first = np.where(meets.any(1), meets.argmax(1), -1)
+    first = first_true(meets)
     ttc = np.where(first >= 0, arrays["eval_trials"][idx, first], -1)
     agent = c["agent"]
     diverged = np.asarray(agent.diverged)
@@ -356,6 +372,16 @@ def _git(*args: str) -> str:
     return subprocess.run(
         ["git", *args], capture_output=True, text=True, timeout=5, cwd=here
     ).stdout.strip()
+
+
+def write_results(odir: Path | None, arrays: dict, meta: dict, summary: dict, prov: dict) -> None:
+    """The run's provenance and summary into its dataset attributes (``meta["attrs"]``), and
+    with a results directory ``odir`` its ``results.npz/json`` and ``summary.json``."""
+    meta["attrs"].update({k: v if isinstance(v, str) else json.dumps(v) for k, v in prov.items()})
+    meta["attrs"]["summary"] = json.dumps(summary)
+    if odir is not None:
+        R.save_arrays(odir / "results", arrays, meta)
+        R.atomic_write_text(odir / "summary.json", json.dumps(summary, indent=1))
 
 
 def provenance(argv: list[str], program: str = "python -m experiments.avoidance") -> dict:

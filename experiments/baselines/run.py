@@ -52,7 +52,14 @@ from experiments.avoidance.evaluation import (
 )
 from experiments.avoidance.program import Program, drive_episodes
 from experiments.avoidance.setup import Setup, resolve
-from experiments.avoidance.summary import LASTING_CHECKS, final_arrays, provenance
+from experiments.avoidance.summary import (
+    LASTING_CHECKS,
+    final_arrays,
+    first_true,
+    provenance,
+    reached_quartiles,
+    write_results,
+)
 from experiments.baselines.adapters import ALGOS, RejaxLabmate, act
 from sim.gymnax_env import LabmateEnvParams, LabmateGymnax
 
@@ -373,13 +380,7 @@ def train(
             "final_evaluation": time.perf_counter() - t_final,
         }
         summary["wall_seconds"] = sum(summary["seconds"].values())  # as a DCS summary's
-        meta["attrs"].update(
-            {k2: v if isinstance(v, str) else json.dumps(v) for k2, v in prov.items()}
-        )
-        meta["attrs"]["summary"] = json.dumps(summary)
-        if odir is not None:
-            R.save_arrays(odir / "results", arrays, meta)
-            R.atomic_write_text(odir / "summary.json", json.dumps(summary, indent=1))
+        write_results(odir, arrays, meta, summary, prov)
     return R.to_dataset(arrays, meta, {"config": cfg, "provenance": prov})
 
 
@@ -404,7 +405,7 @@ def _results(cfg, settings, t: Task, ts, checks: list[dict], seconds: list[float
         dims[name] = ["seed", "check"]
     meets = arrays["check_meets"].astype(bool)
     kept = np.ones_like(meets)
-    first = np.where(meets.any(1), meets.argmax(1), -1)
+    first = first_true(meets)
     idx = np.arange(n)
     cumulative = np.concatenate([[0.0], np.cumsum(seconds)])
     for name, j in (("first", first), ("lasting", lasting_start(meets, kept, LASTING_CHECKS))):
@@ -430,8 +431,8 @@ def _results(cfg, settings, t: Task, ts, checks: list[dict], seconds: list[float
         "fraction_met_at_a_check_wilson95": list(wilson_interval(k_first, n)),
         "lasting_checks": LASTING_CHECKS,
         "fraction_lasting": float((arrays["env_steps_to_lasting_check"] >= 0).mean()),
-        "env_steps_to_first_check_quartiles": _quartiles(arrays["env_steps_to_first_check"]),
-        "train_collisions_to_first_check_quartiles": _quartiles(
+        "env_steps_to_first_check_quartiles": reached_quartiles(arrays["env_steps_to_first_check"]),
+        "train_collisions_to_first_check_quartiles": reached_quartiles(
             arrays["train_collisions_to_first_check"]
         ),
     }
@@ -448,8 +449,3 @@ def _results(cfg, settings, t: Task, ts, checks: list[dict], seconds: list[float
         "attrs": {"baseline": json.dumps(settings)},
     }
     return arrays, meta, summary
-
-
-def _quartiles(x) -> list[float] | None:
-    x = np.asarray(x)[np.asarray(x) >= 0]
-    return np.percentile(x, [25, 50, 75]).tolist() if x.size else None

@@ -33,7 +33,7 @@ import jax
 import numpy as np
 
 from dcsjax.validation import ConfigError, check_int
-from experiments.bench.measure import machine_info, tree_nbytes
+from experiments.bench.measure import machine_info
 
 LEARNERS = ("dcs", "ppo", "sac")
 # [decision] the best setting of docs/results.md: the task the comparison is made on
@@ -82,16 +82,9 @@ class DCSSide:
         return driving_steps(self.carry) - before
 
     def sizes(self, n_seeds: int) -> dict:
-        net = self.carry["agent"].net
-        state = {k: v for k, v in self.carry.items() if k != "buffer"}
-        return {
-            "parameters_per_seed": int(
-                sum(np.size(x) for x in jax.tree.leaves((net.centers, net.lateral, net.outputs)))
-                / n_seeds
-            ),
-            "state_bytes_per_seed": tree_nbytes(state) / n_seeds,
-            "record_bytes_per_seed": tree_nbytes(self.carry["buffer"]) / n_seeds,
-        }
+        from experiments.avoidance.summary import training_sizes
+
+        return training_sizes(jax.device_get(self.carry), n_seeds)
 
 
 class BaselineSide:

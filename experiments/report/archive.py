@@ -201,13 +201,21 @@ def _condition(archive: Path, spec: dict) -> dict:
     return found[0]
 
 
+def _useful_difference(u: dict, r: dict) -> str:
+    """The difference of two useful fractions (``{k, n}``) with Newcombe's interval, in points:
+    the runs' seeds are independent samples."""
+    from dcsjax.stats import newcombe_interval
+
+    d = newcombe_interval(u["k"], u["n"], r["k"], r["n"])
+    return f"{100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}]"
+
+
 def _versus_table(archive: Path, reference: dict, rows: list[dict]) -> str:
     """Archived runs against an archived reference, one row each (``rows``, ``reference``:
     ``{"record": NAME/report.json, "label": TEXT}``): root seed, seeds × budget, useful at
     the end with its Wilson interval and its difference from the reference's (Newcombe: the
     runs' seeds are independent samples), speed and collisions per 100 m, training collisions
     over the run and until the first passing check. Each record holds one condition."""
-    from dcsjax.stats import newcombe_interval
     from experiments.avoidance.summary import markdown_table
     from experiments.report.formatting import budget, pct
 
@@ -228,11 +236,8 @@ def _versus_table(archive: Path, reference: dict, rows: list[dict]) -> str:
     body = []
     for spec in [reference, *rows]:
         row, seed = one(spec)
-        u, r = row["useful_at_end"], ref["useful_at_end"]
-        diff = "—"
-        if spec is not reference:
-            d = newcombe_interval(u["k"], u["n"], r["k"], r["n"])
-            diff = f"{100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}]"
+        u = row["useful_at_end"]
+        diff = "—" if spec is reference else _useful_difference(u, ref["useful_at_end"])
         total, first = row["collisions_total"], row.get("collisions_to_first_check")
         body.append(
             [
@@ -259,7 +264,6 @@ def _costs_table(archive: Path, reference: dict, rows: list[dict], bench: str) -
     check over the benchmark's env steps per second, one after the other on one machine at one
     seed count, for every learner alike: a run's own clock also holds its checks and whatever
     shared the machine."""
-    from dcsjax.stats import newcombe_interval
     from experiments.avoidance.summary import markdown_table
     from experiments.report.formatting import budget, pct
 
@@ -282,11 +286,8 @@ def _costs_table(archive: Path, reference: dict, rows: list[dict], bench: str) -
     body = []
     for spec in [reference, *rows]:
         row = _condition(archive, spec)
-        u, r = row["useful_at_end"], ref["useful_at_end"]
-        diff = "—"
-        if spec is not reference:
-            d = newcombe_interval(u["k"], u["n"], r["k"], r["n"])
-            diff = f"{100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}]"
+        u = row["useful_at_end"]
+        diff = "—" if spec is reference else _useful_difference(u, ref["useful_at_end"])
         m = measured.get(row["learner"])
         steps = row.get("env_steps_to_first_check")
         first, total = row.get("collisions_to_first_check"), row["collisions_total"]

@@ -182,14 +182,18 @@ def curves(ds) -> dict[str, dict] | None:
     }
 
 
+def _training_record(ds) -> dict:
+    """``summary["training"]`` of a run's dataset (empty where it has none)."""
+    return json.loads(ds.attrs.get("summary", "{}")).get("training") or {}
+
+
 def seconds_to_first_check(ds) -> np.ndarray | None:
     """Per seed, the training time until its first passing check (NaN where none passed): a
     baseline's dataset variable, a DCS run's summary (it keeps times out of its arrays); None
     where the run recorded none."""
     if "seconds_to_first_check" in ds:
         return np.asarray(ds["seconds_to_first_check"].values, np.float64)
-    t = json.loads(ds.attrs.get("summary", "{}")).get("training") or {}
-    s = t.get("seconds_to_first_check")
+    s = _training_record(ds).get("seconds_to_first_check")
     return None if s is None else np.array([np.nan if x is None else x for x in s], np.float64)
 
 
@@ -197,7 +201,7 @@ def training_of(ds) -> dict | None:
     """A run's training cost from its summary (``summary["training"]`` of a DCS run or a
     baseline): env steps per second with learning, parameters and bytes of state per seed;
     None for a run from before it was recorded, or a sweep's grid point."""
-    t = json.loads(ds.attrs.get("summary", "{}")).get("training") or {}
+    t = _training_record(ds)
     keys = ("env_steps_per_second", "parameters_per_seed", "state_bytes_per_seed")
     return {k: t[k] for k in keys} if all(k in t for k in keys) else None
 
