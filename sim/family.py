@@ -476,6 +476,22 @@ def _draw_rooms(family: Family, count: int, first: int, what: str) -> list[dict]
     ]
 
 
+def by_least_gap(rooms) -> tuple[dict, ...]:
+    """``rooms`` from the widest least gap (:func:`least_gap`) to the narrowest, rooms of equal
+    gap in their order: the order a curriculum opens them in (``run.curriculum``). [decision]
+    The least gap is the family's own difficulty knob and needs no simulation; cached by the
+    rooms' contents, since a run's configuration is resolved more than once."""
+    rooms = tuple(rooms)
+    gaps = _least_gaps(tuple(json.dumps(r, sort_keys=True) for r in rooms))
+    order = sorted(range(len(rooms)), key=lambda i: -gaps[i])
+    return tuple(rooms[i] for i in order)
+
+
+@functools.lru_cache(maxsize=8)
+def _least_gaps(texts: tuple[str, ...]) -> tuple[float, ...]:
+    return tuple(least_gap(json.loads(t)) for t in texts)
+
+
 # [decision] validation rooms of a training family: its seeds from this offset on, beyond any
 # stack (run.train_rooms is at most 100,000), so tuning can score rooms no run trained in
 # without touching the held-out set

@@ -53,7 +53,10 @@ def load_rooms(cfg: dict):
     try:
         fam = family.load_family(r["train_family"])
         fam = fam.replace(max_segments=r["max_segments"])
-        return family.room_stack(family.training_rooms(fam, r["train_rooms"]), r["max_segments"])
+        rooms = family.training_rooms(fam, r["train_rooms"])
+        if r["curriculum"] == "least_gap":
+            rooms = family.by_least_gap(rooms)
+        return family.room_stack(rooms, r["max_segments"])
     except ConfigError as e:
         raise ConfigError(f"run.train_family = {r['train_family']!r}: {e}") from None
 
@@ -130,6 +133,17 @@ def build_params(cfg: dict, check_only: bool = False, worlds: tuple | None = Non
         # the training rooms (run.train_family): present only when on, so that off the
         # parameters, and the program, are those of one training world
         **({} if rooms is None else {"rooms": rooms}),
+        # the curriculum's ramp (run.curriculum), traced: a sweep may vary it
+        **(
+            {}
+            if rooms is None or cfg["run"]["curriculum"] == "off"
+            else {
+                "curriculum": {
+                    "trials": f32(cfg["run"]["curriculum_trials"]),
+                    "start": f32(cfg["run"]["curriculum_start"]),
+                }
+            }
+        ),
     }
 
 

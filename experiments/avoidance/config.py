@@ -340,6 +340,40 @@ _KEYS: list[Key] = [
         (1, 10_000_000),
         help="trials per room: after each run.room_trials trials a run draws its next room",
     ),
+    # [decision] off by default (every segment draws uniformly from the whole stack, as
+    # before); "least_gap" orders the stack from the widest least gap (sim.family.least_gap)
+    # to the narrowest and opens it to the runs a share at a time: segment j (its first trial
+    # t = j * run.room_trials) draws uniformly from the first ceil(N * share) rooms, share =
+    # min(1, start + (1 - start) * t / run.curriculum_trials)
+    Key(
+        "run",
+        "curriculum",
+        "off",
+        True,
+        "choice",
+        choices=("off", "least_gap"),
+        help="training across rooms: 'least_gap' opens the stack from open rooms to tight ones "
+        "over run.curriculum_trials trials",
+    ),
+    Key(
+        "run",
+        "curriculum_trials",
+        5000,
+        False,
+        "int",
+        (1, 10_000_000),
+        help="run.curriculum = least_gap: trials until every room of the stack is open",
+    ),
+    Key(
+        "run",
+        "curriculum_start",
+        0.25,
+        False,
+        "real",
+        (0.0, 1.0, True, False),
+        help="run.curriculum = least_gap: the share of the stack (its most open rooms) open "
+        "at trial 0",
+    ),
     # [decision] off by default: the same results, but not faster in the shipped worlds
     # (sim.culling)
     Key(
@@ -499,6 +533,11 @@ def validate_config(cfg: dict) -> None:
                 raise ConfigError(f"{key.dotted} is missing")
             _check(key, cfg[sec][name])
     _check_init(cfg["controller"])
+    if cfg["run"]["curriculum"] != "off" and cfg["run"]["train_family"] is None:
+        raise ConfigError(
+            f"run.curriculum = {cfg['run']['curriculum']!r} orders the rooms of a training "
+            "family: set run.train_family (e.g. train-v1) or run.curriculum = 'off'"
+        )
     if cfg["criterion"]["early_stop"] > 0 and cfg["evaluation"]["check_episodes"] == 0:
         raise ConfigError(
             f"criterion.early_stop = {cfg['criterion']['early_stop']} needs periodic checks: "
@@ -577,6 +616,9 @@ class Static:
     # run's room index and the parameters the stack (``params["rooms"]``); 0: one world
     train_rooms: int = 0
     room_trials: int = 1  # trials per room (run.room_trials)
+    # run.curriculum != "off": the stack is ordered by least gap and a segment draws from its
+    # open share (``params["curriculum"]``, traced); False: uniform over the whole stack
+    curriculum: bool = False
     # [decision] False: one set of hyper-parameters shared by every seed (broadcast, in_axes
     # None). True: every leaf of the traced parameters has a leading run axis (a sweep: grid
     # points x seeds flattened into one batch), vmapped with in_axes 0.
@@ -611,4 +653,5 @@ def static_of(cfg: dict) -> Static:
         check_episodes=cfg["evaluation"]["check_episodes"],
         train_rooms=r["train_rooms"] if r["train_family"] is not None else 0,
         room_trials=r["room_trials"],
+        curriculum=r["train_family"] is not None and r["curriculum"] != "off",
     )

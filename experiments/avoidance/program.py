@@ -186,7 +186,7 @@ class Program:
             p_sim = p["sim_train"]
             if self.st.train_rooms:  # the first segment's room (the worlds stream)
                 kw = jax.random.fold_in(key, streams.RUN_STREAMS["worlds"])
-                room = self.draw_room(kw, 0)
+                room = self.draw_room(kw, 0, p.get("curriculum"))
                 p_sim = p_sim.replace(world=p["rooms"].select(room))
             c = fresh_carry(self.env, k, agent, p_sim, self.st.trials)
             if self.st.train_rooms:
@@ -200,11 +200,21 @@ class Program:
 
         return jax.vmap(one, in_axes=(0, self.axes(params)))(seed_keys, params)
 
-    def draw_room(self, worlds_key, segment):
-        """The room of one run's training segment ``segment``, uniform over the stack's rooms,
-        from the run's ``worlds`` stream (:func:`streams.segment_keys`)."""
+    def draw_room(self, worlds_key, segment, curriculum=None):
+        """The room of one run's training segment ``segment`` from the run's ``worlds`` stream
+        (:func:`streams.segment_keys`): uniform over the stack's rooms, or with a curriculum
+        (``run.curriculum``; ``curriculum``: its traced ramp ``{"trials", "start"}``) uniform
+        over the first ``ceil(N * share)`` rooms of the ordered stack, ``share = min(1, start
+        + (1 - start) * t / trials)`` at the segment's first trial ``t``."""
         k_draw, _ = streams.segment_keys(worlds_key, segment)
-        return jax.random.randint(k_draw, (), 0, self.st.train_rooms, jnp.int32)
+        n = self.st.train_rooms
+        if curriculum is None:
+            return jax.random.randint(k_draw, (), 0, n, jnp.int32)
+        t = jnp.asarray(segment, jnp.float32) * self.st.room_trials
+        start = curriculum["start"]
+        share = jnp.minimum(1.0, start + (1.0 - start) * t / curriculum["trials"])
+        m = jnp.clip(jnp.ceil(share * n), 1, n).astype(jnp.int32)
+        return jax.random.randint(k_draw, (), 0, m, jnp.int32)
 
     # ---- one chunk of loop iterations over all seeds -------------------------------------------
 
@@ -224,6 +234,9 @@ class Program:
             stack = params["rooms"]
             w_ax = jax.tree.map(lambda _: None, p_sim) if s_ax is None else s_ax
             w_ax = w_ax.replace(world=jax.tree.map(lambda _: 0, p_sim.world))
+            # the curriculum's ramp (None: uniform draws), shared or per run as its leaves are
+            curriculum = params.get("curriculum")
+            cur_ax = None if curriculum is None else self.axes(curriculum, at("curriculum"))
 
         def body(c, t):
             # [decision] the step's key folds in the run's own step count, not the position in
@@ -281,10 +294,11 @@ class Program:
                 # the draws, in a compacted pass over the runs whose segment ended (a few per
                 # step), not on every run's step
                 room = apply_where(
-                    lambda _, kw, j: self.draw_room(kw, j),
+                    lambda _, kw, j, cur: self.draw_room(kw, j, cur),
                     switch,
                     c["room"],
-                    (c["worlds_key"], seg),
+                    (c["worlds_key"], seg, curriculum),
+                    arg_axes=(0, 0, cur_ax),
                 )
                 moved = room != c["room"]
                 # the robots that move skip the orientation pass (their transition is

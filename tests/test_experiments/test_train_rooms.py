@@ -168,3 +168,80 @@ def test_a_sweeps_grid_points_and_seeds_share_one_stack_of_rooms(tiny_config, tm
     want = family.room_stack(family.training_rooms(family.load_family("train-v1"), 5))
     assert _equal(job.params["rooms"], want)  # one stack, not one per run
     assert job.static.n_seeds == 6 and job.params["agent"].beta_mu.shape == (6,)
+
+
+def test_a_curriculum_opens_the_stack_from_open_rooms_to_tight_ones(tiny_setup):
+    """run.curriculum = least_gap: the stack holds the family's rooms from the widest least gap
+    to the narrowest, and segment j draws uniformly from its first ceil(N * share) rooms,
+    share = min(1, start + (1 - start) * j / curriculum_trials) (one trial per segment here):
+    stepping one iteration at a time, every run is always in the room its worlds stream draws
+    for its current trial from that share, computed here in NumPy; uniform draws over the
+    whole stack would leave it in the first segments."""
+    n, ramp, start = 8, 4, 0.25
+    s = tiny_setup(
+        "run.train_family=train-v1",
+        f"run.train_rooms={n}",
+        "run.curriculum=least_gap",
+        f"run.curriculum_trials={ramp}",
+        f"run.curriculum_start={start}",
+        seeds=4,
+        trials=30,
+    )
+    rooms = family.training_rooms(family.load_family("train-v1"), n)
+    gaps = [family.least_gap(r) for r in rooms]
+    order = sorted(range(n), key=lambda i: -gaps[i])
+    assert order != list(range(n))  # the family's own order is not already sorted
+    assert _equal(s.params["rooms"], family.room_stack([rooms[i] for i in order]))
+    wkeys = streams.stream(s.run_keys, "worlds")
+    rand = jax.random
+    open_rooms = [
+        int(np.clip(np.ceil(n * min(1.0, start + (1 - start) * j / ramp)), 1, n)) for j in range(31)
+    ]
+    assert open_rooms[0] == 2 and open_rooms[ramp] == n
+    draws = np.array(
+        [
+            [int(rand.randint(rand.fold_in(rand.fold_in(k, j), 0), (), 0, m)) for k in wkeys]
+            for j, m in enumerate(open_rooms)
+        ]
+    )
+    uniform = np.array(
+        [
+            [int(rand.randint(rand.fold_in(rand.fold_in(k, j), 0), (), 0, n)) for k in wkeys]
+            for j in range(ramp)
+        ]
+    )
+    assert np.any(uniform >= np.array(open_rooms[:ramp])[:, None])  # the test can tell them apart
+    prog = s.program
+    c = prog.init(s.run_keys, s.params)
+    room, trial = [np.asarray(c["room"])], [np.asarray(c["trial"])]
+    for _ in range(500):
+        c = prog.chunk(c, s.keys("train"), s.params, "sim_train", 1, True, True)
+        got = jax.device_get((c["room"], c["trial"]))
+        room.append(got[0])
+        trial.append(np.minimum(got[1], 30))
+    room, trial = np.stack(room), np.stack(trial)
+    assert trial.max() >= ramp + 2, "too few trials to leave the ramp"
+    np.testing.assert_array_equal(room, draws[trial, np.arange(room.shape[1])])
+
+
+def test_a_sweep_varies_the_curriculum_without_a_program_per_value(tiny_config, tmp_path):
+    """The ramp is traced: a grid over run.curriculum_trials is one program whose ramp leaves
+    have a run axis; the switch and a curriculum without a family are refused, naming the key."""
+    from experiments import sweep as SW
+
+    on = ("run.train_family=train-v1", "run.train_rooms=4", "run.curriculum=least_gap")
+    base = tiny_config(*on, seeds=2)
+    plan = SW.make_plan(base, SW.parse_grid(["run.curriculum_trials=100,1000"]), n_devices=1)
+    (job,) = SW.setups(plan, tmp_path)
+    assert job.static.curriculum and job.static.n_seeds == 4
+    np.testing.assert_array_equal(job.params["curriculum"]["trials"], [100, 100, 1000, 1000])
+    with pytest.raises(ConfigError, match="run.curriculum: this key fixes"):
+        SW.parse_grid(["run.curriculum=off,least_gap"])
+    with pytest.raises(ConfigError, match=r"run.curriculum = 'least_gap' .* set run.train_family"):
+        tiny_config("run.curriculum=least_gap")
+    with pytest.raises(ConfigError, match=r"run.curriculum_start"):
+        tiny_config(*on, "run.curriculum_start=0")
+    with pytest.raises(ConfigError, match=r"run.curriculum_trials"):
+        tiny_config(*on, "run.curriculum_trials=0")
+    off = tiny_config("run.train_family=train-v1", "run.train_rooms=4")
+    assert "curriculum" not in resolve(off).params and not resolve(off).static.curriculum
