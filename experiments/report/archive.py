@@ -313,8 +313,69 @@ def _costs_table(archive: Path, reference: dict, rows: list[dict], bench: str) -
     return markdown_table(head, body)
 
 
+def _capacity_table(archive: Path, reference: dict, rows: list[dict], bench: str) -> str:
+    """Runs that differ from the reference in ``controller.n_max`` alone (``reference`` and
+    ``rows`` as for ``versus_table``; ``bench``: an archived ``python -m experiments.bench.train
+    --n-max ...`` JSON): each capacity's useful fraction at the end with its difference from the
+    reference's (Newcombe), speed and collisions, the units at the end, and what the capacity
+    costs per step in the benchmark (ns per agent-step and its ratio to the reference's
+    capacity, the agent's state per seed). [decision] The step's cost comes from the benchmark,
+    the capacities timed in alternating rounds in one process, not from the runs' own clocks,
+    which ran at different times beside other work."""
+    from experiments.avoidance.summary import markdown_table
+    from experiments.report.formatting import budget, pct
+
+    scans = json.loads((archive / bench).read_text())["capacity"]
+    scan = {r["n_max"]: r for r in scans[0]["rows"]}  # the benchmark's first seed count
+
+    def one(spec):
+        cfg = json.loads((archive / Path(spec["record"]).parent / "config.json").read_text())
+        c = cfg["config"]
+        return _condition(archive, spec), c["run"]["root_seed"], c["controller"]["n_max"]
+
+    ref, _, ref_n = one(reference)
+    if ref_n not in scan:
+        raise ConfigError(f"{TABLES}: {bench} has no row for the reference's n_max = {ref_n}")
+    head = [
+        "`controller.n_max`",
+        "root seed",
+        "seeds × budget",
+        "**useful at the end**",
+        f"difference from {reference['label']} (95 % Newcombe)",
+        "speed m/s, collisions / 100 m (medians)",
+        "units at the end (median)",
+        f"step cost, ns per agent-step (× n_max {ref_n}'s)",
+        "agent state per seed",
+    ]
+    body = []
+    for spec in [reference, *rows]:
+        row, seed, n = one(spec)
+        u = row["useful_at_end"]
+        diff = "—" if spec is reference else _useful_difference(u, ref["useful_at_end"])
+        b = scan.get(n)
+        cost = "—"
+        if b is not None:
+            ratio = b["ns_per_agent_step"] / scan[ref_n]["ns_per_agent_step"]
+            cost = f"{b['ns_per_agent_step']:,.0f} (×{ratio:.2f})"
+        body.append(
+            [
+                f"{n} ({spec['label']})",
+                str(seed),
+                budget(row),
+                f"**{pct(u)}**",
+                diff,
+                f"{row['speed'][1]:.2f}, {row['collisions_per_100m'][1]:.1f}",
+                f"{row['units'][1]:.0f}",
+                cost,
+                "—" if b is None else f"{b['agent_bytes_per_seed'] / 1e3:,.1f} kB",
+            ]
+        )
+    return markdown_table(head, body)
+
+
 RENDERERS: dict[str, Callable[..., str]] = {
     "versus_table": _versus_table,
+    "capacity_table": _capacity_table,
     "costs_table": _costs_table,
     "condition_card": _condition_card,
     "rooms_summary": _rooms_summary,

@@ -569,3 +569,58 @@ def test_the_costs_table_puts_learners_side_by_side_at_the_benchmarks_rate(tmp_p
     spec["rows"][0]["run"] = "nope"
     with pytest.raises(AR.ConfigError, match=r"holds the conditions \['dcs'\]: name one"):
         AR.render(tmp_path, spec)
+
+
+def test_the_capacity_table_prices_each_capacity_by_the_benchmark(tmp_path):
+    """capacity_table: each capacity's row beside the reference's, the difference of the useful
+    fractions with Newcombe's interval, and the benchmark's ns per agent-step as a ratio to the
+    reference capacity's (1,500 / 3,000 ns: ×0.50); a capacity the benchmark lacks gets no
+    cost, and a reference capacity it lacks is refused."""
+    import json
+
+    from dcsjax.stats import newcombe_interval
+    from experiments.report import archive as AR
+
+    def record(name, n_max, k, units):
+        row = {
+            "run": name,
+            "seeds": 128,
+            "trials": 10000,
+            "useful_at_end": {"k": k, "n": 128, "fraction": k / 128, "wilson95": [0.1, 0.9]},
+            "speed": [0.3, 0.4, 0.5],
+            "collisions_per_100m": [1.0, 2.5, 3.0],
+            "units": [units, units, units],
+        }
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "report.json").write_text(json.dumps({"conditions": [row]}))
+        config = {"run": {"root_seed": 3}, "controller": {"n_max": n_max}}
+        (tmp_path / name / "config.json").write_text(json.dumps({"config": config}))
+
+    record("ref", 100, 124, 100.0)
+    record("small", 25, 31, 25.0)
+    record("big", 400, 126, 180.0)
+    rows = [
+        {"n_max": 25, "ns_per_agent_step": 1500.0, "agent_bytes_per_seed": 4000.0},
+        {"n_max": 100, "ns_per_agent_step": 3000.0, "agent_bytes_per_seed": 46_000.0},
+    ]
+    (tmp_path / "scan.json").write_text(json.dumps({"capacity": [{"rows": rows}]}))
+    spec = {
+        "render": "capacity_table",
+        "reference": {"record": "ref/report.json", "label": "the best setting"},
+        "rows": [
+            {"record": "small/report.json", "label": "fewer"},
+            {"record": "big/report.json", "label": "more"},
+        ],
+        "bench": "scan.json",
+    }
+    ref, small, big = AR.render(tmp_path, spec).splitlines()[2:]
+    d = newcombe_interval(31, 128, 124, 128)
+    diff = f"{100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}]"
+    assert ref.startswith("| 100 (the best setting) | 3 | 128 × 10000 | **97 % [")
+    assert ref.endswith("| — | 0.40, 2.5 | 100 | 3,000 (×1.00) | 46.0 kB |")
+    assert f"| {diff} | 0.40, 2.5 | 25 | 1,500 (×0.50) | 4.0 kB |" in small
+    assert big.endswith("| 180 | — | — |")
+    spec["bench"] = "small.json"
+    (tmp_path / "small.json").write_text(json.dumps({"capacity": [{"rows": rows[:1]}]}))
+    with pytest.raises(AR.ConfigError, match="no row for the reference's n_max = 100"):
+        AR.render(tmp_path, spec)
