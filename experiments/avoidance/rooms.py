@@ -363,6 +363,13 @@ def main(argv=None) -> int:
         if a.validation is not None:
             if a.gap:
                 raise ConfigError("--validation rooms have their family's gap: leave out --gap")
+            if a.save:
+                # [decision] the stored rooms are the held-out set's: the report shows them per
+                # least gap as rooms never seen, which validation rooms (tuning's) are not
+                raise ConfigError(
+                    "--save stores held-out rooms (the report shows them as held out), not "
+                    "--validation ones: leave out --save (--json keeps the validation summary)"
+                )
             fam = sim.family.load_family(a.validation)
             rooms = sim.family.validation_rooms(fam, a.rooms or 20)
         for g in [] if a.validation is not None else gaps:

@@ -229,3 +229,7 @@ def test_an_error_of_the_rooms_command_is_one_line_on_stderr(tmp_path, capsys):
     assert main([str(tmp_path), "--initial", "--save"]) == 2
     out = capsys.readouterr()
     assert out.out == "" and out.err.startswith("error: --initial") and out.err.count("\n") == 1
+    # validation rooms (tuning's) would be stored, and reported, as held-out ones
+    assert main([str(tmp_path), "--validation", "train-v1", "--save"]) == 2
+    out = capsys.readouterr()
+    assert out.err.startswith("error: --save stores held-out rooms") and out.err.count("\n") == 1
