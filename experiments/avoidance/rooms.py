@@ -56,7 +56,6 @@ def evaluate_rooms(
     over ``n_devices`` local devices (default: all, as training does with ``--cpu-devices``);
     the rooms are padded to the slots of the largest (:func:`sim.family.room_stack`), which
     gives the distances of any other padding."""
-    import xarray as xr
 
     from experiments.avoidance.setup import pad_runs, resolve
 
@@ -75,7 +74,33 @@ def evaluate_rooms(
     n_runs = s.static.n_seeds  # n, padded to a multiple of the devices
     agents = pad_runs(agents, n_runs - n)
     agent_p = per_run_params(prog, params["agent"], n_runs)
-    base = params["sim_test"]  # the run's sonar and robot; the room's walls replace the world
+
+    def drive(policy, p, poses, keys):
+        return prog.run_episodes(
+            policy, agents, agent_p, p, poses, keys, n_steps, "sim_test", behaviour=True
+        )
+
+    ds = drive_rooms(s, drive, n, rooms, episodes, n_steps, coverage_ratio, log)
+    # a run directory, or controllers given as (config, agents)
+    ds.attrs["source"] = "(config, agents)" if isinstance(source, tuple) else str(source)
+    return ds
+
+
+def drive_rooms(
+    s, drive, n: int, rooms, episodes: int, n_steps: int, coverage_ratio, log=print, learner="dcs"
+):
+    """The seed x room dataset of :func:`evaluate_rooms` for any controller: ``drive(policy,
+    p_sim, poses, keys)`` returns the host episode totals ``[R, K]`` (behaviour included, the
+    first ``n`` rows the seeds) of the ``"mean"`` action or the ``"wanderer"`` in the world of
+    ``p_sim``; ``s``: the run's :class:`experiments.avoidance.setup.Setup` (its configuration,
+    the run keys' ``rooms`` stream, the test world's simulator). The DCS controllers and the
+    baselines' learners (:mod:`experiments.baselines.heldout`) drive the same episodes: the
+    same start poses and keys in each room, so the wanderer's numbers are the same.
+    ``learner``: the controller's kind, kept in the attributes for the report's labels."""
+    import xarray as xr
+
+    cfg = s.config
+    base = s.params["sim_test"]  # the run's sonar and robot; the room's walls replace the world
     keys_all = streams.stream(s.run_keys, "rooms")
     out = {f"{who}{v}": [] for who in ("", "wanderer_") for v in TOTALS}
     t0 = time.perf_counter()
@@ -86,9 +111,7 @@ def evaluate_rooms(
         poses = sim.free_poses(world, episodes, seed=cfg["evaluation"]["pose_seed"])
         keys = streams.episode_keys(keys_all, m, episodes)
         for who, policy in (("", "mean"), ("wanderer_", "wanderer")):
-            tot = prog.run_episodes(
-                policy, agents, agent_p, p, poses, keys, n_steps, "sim_test", behaviour=True
-            )
+            tot = drive(policy, p, poses, keys)
             for v in TOTALS:
                 out[f"{who}{v}"].append(np.asarray(tot[v])[:n])
         if log and ((m + 1) % 10 == 0 or m + 1 == len(rooms)):
@@ -118,8 +141,8 @@ def evaluate_rooms(
             ),
         },
         attrs={
-            # a run directory, or controllers given as (config, agents)
-            "source": "(config, agents)" if isinstance(source, tuple) else str(source),
+            "source": "",  # set by the caller
+            "learner": learner,
             "episodes": episodes,
             "steps": n_steps,
             "coverage_ratio": coverage_ratio,
@@ -306,11 +329,14 @@ def summary_table(rows: list[dict]) -> str:
     return head + "\n".join(lines) + "\n"
 
 
-def main(argv=None) -> int:
+def main(argv=None, *, prog: str = "python -m experiments.avoidance.rooms", evaluate=None) -> int:
+    """The command line. ``evaluate(run, rooms, episodes=, steps=)``: another learner's
+    evaluation in place of :func:`evaluate_rooms` (``python -m experiments.baselines.heldout``
+    passes the baselines'); it has no ``--initial``, ``--plot`` or ``--cpu-devices``."""
     import argparse
 
     ap = argparse.ArgumentParser(
-        prog="python -m experiments.avoidance.rooms",
+        prog=prog,
         description="Trained controllers in the held-out rooms of sim.family.",
     )
     ap.add_argument("run", help="a finished run directory")
@@ -349,6 +375,23 @@ def main(argv=None) -> int:
     )
     a = ap.parse_args(argv)
     try:
+        if evaluate is not None:
+            for flag, given in (
+                ("--initial", a.initial),
+                ("--plot", a.plot),
+                ("--cpu-devices", a.cpu_devices is not None),
+            ):
+                if given:
+                    raise ConfigError(
+                        f"{flag} is for DCS runs (python -m experiments.avoidance.rooms)"
+                    )
+        elif (Path(a.run) / "config.json").exists() and "baseline" in json.loads(
+            (Path(a.run) / "config.json").read_text()
+        ):
+            raise ConfigError(
+                f"{a.run} is a baseline run: evaluate it with "
+                "python -m experiments.baselines.heldout"
+            )
         if a.cpu_devices is not None:
             from experiments.avoidance.cli import use_cpu_devices
 
@@ -383,8 +426,11 @@ def main(argv=None) -> int:
         stored = load_rooms(a.run) if a.save else None
         if stored is not None:  # a mismatch is refused before the work, not after it
             refuse_other_settings(stored, a.run, episodes=a.episodes, steps=a.steps)
-        source = load_agents(a.run, initial=True) if a.initial else a.run
-        ds = evaluate_rooms(source, rooms, episodes=a.episodes, steps=a.steps)
+        if evaluate is not None:
+            ds = evaluate(a.run, rooms, episodes=a.episodes, steps=a.steps)
+        else:
+            source = load_agents(a.run, initial=True) if a.initial else a.run
+            ds = evaluate_rooms(source, rooms, episodes=a.episodes, steps=a.steps)
         if a.save:
             print(f"stored {save_rooms(ds, a.run)}")
     except ConfigError as e:

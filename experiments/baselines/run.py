@@ -239,11 +239,13 @@ class Programs:
         def chunk(ts):
             return jax.vmap(lambda one: algo.train(train_state=one)[0])(ts)
 
-        def episodes(ts, p_sim, poses, keys, which, n_steps):
+        def episodes(ts, p_sim, poses, keys, which, n_steps, behaviour=False):
             def controller(obs, k):  # obs [R, K, n_sonars], k [R, K, 2]
                 return jax.vmap(lambda s1, o, kk: act(algo, s1, o, kk, which))(ts, obs, k)
 
-            return drive_episodes(env, controller, p_sim, None, poses, keys, which, n_steps, False)
+            return drive_episodes(
+                env, controller, p_sim, None, poses, keys, which, n_steps, behaviour
+            )
 
         def init(keys):
             # [decision] strongly typed: rejax's SAC initialises its temperature from a Python
@@ -255,7 +257,34 @@ class Programs:
 
         self.init = jax.jit(init)
         self.chunk = jax.jit(chunk)
-        self.episodes = jax.jit(episodes, static_argnames="n_steps")
+        self.episodes = jax.jit(episodes, static_argnames=("n_steps", "behaviour"))
+
+
+def load_trained(run_dir) -> tuple[dict, dict, Programs, Any]:
+    """``(config, settings, programs, train_state)`` of a finished baseline run: its task and
+    learner rebuilt from ``config.json``, every seed's trained state from its checkpoint
+    (written after the last chunk). A directory that is not a finished baseline run is a
+    :class:`ConfigError` naming it."""
+    path = Path(run_dir)
+    try:
+        rec = json.loads((path / "config.json").read_text())
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"{path}: not a results directory ({e})") from None
+    if "baseline" not in rec:
+        raise ConfigError(f"{path} is not a baseline run (its config.json has no 'baseline')")
+    cfg, settings = rec["config"], rec["baseline"]
+    if not (path / "checkpoint.json").exists():
+        raise ConfigError(f"{path} has no checkpoint: train it first")
+    t = task(cfg)
+    progs = Programs(t, make_algo(t, cfg, settings))
+    template = jax.device_get(progs.init(streams.stream(t.setup.run_keys, "baseline")))
+    ts, meta = R.load_checkpoint(path / "checkpoint", template)
+    if meta["chunks"] != settings["checks"]:
+        raise ConfigError(
+            f"{path} stopped after chunk {meta['chunks']} of {settings['checks']}: resume it "
+            "(python -m experiments.baselines ... --resume) before evaluating it"
+        )
+    return cfg, settings, progs, ts
 
 
 def _check_record(progs, ts, cfg, index: int, k: int) -> dict:

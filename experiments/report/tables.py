@@ -625,7 +625,8 @@ def record(
     for path in dict.fromkeys(Path(p) for p in [*paths, *([versus_path] if versus_path else [])]):
         ds = load_rooms(path)
         if ds is not None:
-            stored[path] = (label_of(path.name, json.loads(ds.attrs["config"])), ds)
+            cfg = json.loads(ds.attrs["config"])
+            stored[path] = (label_of(path.name, cfg, ds.attrs.get("learner", "dcs")), ds)
     held = [
         row
         for path in dict.fromkeys(map(Path, paths))

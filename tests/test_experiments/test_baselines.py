@@ -365,3 +365,54 @@ def test_the_learning_curves_put_both_learners_on_env_steps(ppo_run, tmp_path, t
     png = tmp_path / "curves.png"
     assert main([str(dcs), str(out), "--curves", str(png)]) == 0
     assert png.stat().st_size > 10_000
+
+
+def test_a_baseline_run_in_held_out_rooms_drives_the_dcs_episodes(ppo_run, tmp_path, capsys):
+    """experiments.baselines.heldout: the trained policies (from the checkpoint) in two
+    held-out rooms on the DCS protocol's episodes. The wanderer's totals equal those of the
+    DCS command on a DCS controller of the same configuration (the same poses and keys), the
+    learned ones equal the learner's own episodes driven by hand with the rooms stream's keys
+    and differ from its policy before learning; --save stores what the report then reads per
+    least gap, and a DCS-only option is refused in one line."""
+    import sim
+    from experiments.avoidance import resolve, streams
+    from experiments.avoidance.rooms import evaluate_rooms, load_rooms
+    from experiments.baselines import heldout as BH
+    from experiments.report import record
+    from experiments.report.formatting import heldout_markdown
+
+    cfg, _, out, _ = ppo_run
+    rooms = sim.family.heldout_rooms(1.1)[:2]
+    ds = BH.evaluate_rooms(out, rooms, episodes=2, steps=120)
+    assert dict(ds.sizes) == {"seed": 2, "room": 2, "episode": 2}
+    s = resolve(cfg, n_devices=1)
+    agents = s.program.init(s.run_keys, s.params)["agent"]
+    dcs = evaluate_rooms((cfg, agents), rooms, episodes=2, steps=120, log=None)
+    np.testing.assert_array_equal(ds["wanderer_distance"].values, dcs["wanderer_distance"].values)
+    # room 1 by hand: its start poses, the rooms stream's episodes (1, e), the mean action
+    _, _, progs, ts = BR.load_trained(out)
+    world = sim.family.room_stack(rooms).select(1)
+    p = s.params["sim_test"].replace(world=world)
+    poses = sim.free_poses(world, 2, seed=cfg["evaluation"]["pose_seed"])
+    keys = streams.episode_keys(streams.stream(s.run_keys, "rooms"), 1, 2)
+    mean = jnp.asarray(0, jnp.int32)
+    tot = jax.device_get(progs.episodes(ts, p, poses, keys, mean, 120, True))
+    np.testing.assert_array_equal(ds["distance"].values[:, 1], tot["distance"])
+    before = progs.init(streams.stream(s.run_keys, "baseline"))
+    tot0 = jax.device_get(progs.episodes(before, p, poses, keys, mean, 120, True))
+    assert not np.array_equal(tot0["distance"], tot["distance"])
+    # the command line: --save, then the report's held-out table names the learner
+    argv = [str(out), "--gap", "1.1", "--rooms", "2", "--episodes", "2", "--steps", "120"]
+    assert BH.main([*argv, "--save"]) == 0
+    stored = load_rooms(out)
+    np.testing.assert_array_equal(stored["useful"].values, ds["useful"].values)
+    (row,) = record([out])["heldout"]
+    assert row["min_gap"] == 1.1 and row["rooms"] == 2 and row["seeds"] == 2
+    assert "PPO" in heldout_markdown([row])
+    capsys.readouterr()
+    assert BH.main([*argv, "--plot", str(tmp_path / "x.png")]) == 2
+    assert capsys.readouterr().err.startswith("error: --plot is for DCS runs")
+    from experiments.avoidance.rooms import main as dcs_main
+
+    assert dcs_main(argv) == 2
+    assert "is a baseline run: evaluate it with" in capsys.readouterr().err
