@@ -413,6 +413,8 @@ SECTION_OWNER = {"reinforce": "ReinforceParams", "dcs": "DCSParams", "sim": "Sim
 def test_config_ranges_cover_every_key():
     keys = {f"{s}.{k}" for s, d in A.DEFAULTS.items() for k in d}
     dependent = {"criterion.early_stop", "controller.init", "controller.rules", "run.cull_slots"}
+    # run.curriculum's "least_gap" needs run.train_family (test_experiments/test_train_rooms.py)
+    dependent |= {"run.curriculum"}
     paths = {"run.world", "run.test_world", "run.train_family"}  # files (tested where read)
     assert keys - set(CONFIG_RANGES) == paths | dependent  # see above
 
