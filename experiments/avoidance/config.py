@@ -616,9 +616,6 @@ class Static:
     # run's room index and the parameters the stack (``params["rooms"]``); 0: one world
     train_rooms: int = 0
     room_trials: int = 1  # trials per room (run.room_trials)
-    # run.curriculum != "off": the stack is ordered by least gap and a segment draws from its
-    # open share (``params["curriculum"]``, traced); False: uniform over the whole stack
-    curriculum: bool = False
     # [decision] False: one set of hyper-parameters shared by every seed (broadcast, in_axes
     # None). True: every leaf of the traced parameters has a leading run axis (a sweep: grid
     # points x seeds flattened into one batch), vmapped with in_axes 0.
@@ -653,5 +650,4 @@ def static_of(cfg: dict) -> Static:
         check_episodes=cfg["evaluation"]["check_episodes"],
         train_rooms=r["train_rooms"] if r["train_family"] is not None else 0,
         room_trials=r["room_trials"],
-        curriculum=r["train_family"] is not None and r["curriculum"] != "off",
     )

@@ -234,9 +234,10 @@ class Program:
             stack = params["rooms"]
             w_ax = jax.tree.map(lambda _: None, p_sim) if s_ax is None else s_ax
             w_ax = w_ax.replace(world=jax.tree.map(lambda _: 0, p_sim.world))
-            # the curriculum's ramp (None: uniform draws), shared or per run as its leaves are
+            # the curriculum's ramp (run.curriculum; absent: uniform draws), shared or per run
+            # as its leaves are
             curriculum = params.get("curriculum")
-            cur_ax = None if curriculum is None else self.axes(curriculum, at("curriculum"))
+            cur_ax = self.axes(curriculum, at("curriculum"))
 
         def body(c, t):
             # [decision] the step's key folds in the run's own step count, not the position in

@@ -56,18 +56,11 @@ def evaluate_rooms(
     over ``n_devices`` local devices (default: all, as training does with ``--cpu-devices``);
     the rooms are padded to the slots of the largest (:func:`sim.family.room_stack`), which
     gives the distances of any other padding."""
-
     from experiments.avoidance.setup import pad_runs, resolve
 
-    check_int("evaluate_rooms: episodes", episodes, lo=1, hi=10_000)
-    check_real("evaluate_rooms: coverage_ratio", coverage_ratio, lo=0.0, hi=10.0)
-    rooms = sim.family.heldout_rooms(gap) if rooms is None else list(rooms)
-    if not rooms:
-        raise ConfigError("evaluate_rooms: no rooms")
+    rooms = check_protocol(rooms, gap, episodes, coverage_ratio)
     cfg, agents = source if isinstance(source, tuple) else load_agents(source)
-    n_steps = check_int(
-        "evaluate_rooms: steps", cfg["run"]["eval_steps"] if steps is None else steps, lo=1
-    )
+    n_steps = protocol_steps(cfg, steps)
     n = int(np.asarray(agents.step).shape[0])
     s = resolve(cfg, n_devices=n_devices, n_seeds=n, eval_steps=n_steps)
     prog, params = s.program, s.params
@@ -80,14 +73,41 @@ def evaluate_rooms(
             policy, agents, agent_p, p, poses, keys, n_steps, "sim_test", behaviour=True
         )
 
-    ds = drive_rooms(s, drive, n, rooms, episodes, n_steps, coverage_ratio, log)
     # a run directory, or controllers given as (config, agents)
-    ds.attrs["source"] = "(config, agents)" if isinstance(source, tuple) else str(source)
-    return ds
+    name = "(config, agents)" if isinstance(source, tuple) else str(source)
+    return drive_rooms(s, drive, n, rooms, episodes, n_steps, coverage_ratio, log, source=name)
+
+
+def check_protocol(rooms, gap, episodes: int, coverage_ratio) -> list[dict]:
+    """The rooms to drive (default: the held-out set at least gap ``gap``, or all of it),
+    with the episodes and the coverage ratio checked, before any run is loaded."""
+    check_int("evaluate_rooms: episodes", episodes, lo=1, hi=10_000)
+    check_real("evaluate_rooms: coverage_ratio", coverage_ratio, lo=0.0, hi=10.0)
+    rooms = sim.family.heldout_rooms(gap) if rooms is None else list(rooms)
+    if not rooms:
+        raise ConfigError("evaluate_rooms: no rooms")
+    return rooms
+
+
+def protocol_steps(cfg: dict, steps: int | None) -> int:
+    """Steps per episode: ``steps``, or the run's ``run.eval_steps``, checked."""
+    return check_int(
+        "evaluate_rooms: steps", cfg["run"]["eval_steps"] if steps is None else steps, lo=1
+    )
 
 
 def drive_rooms(
-    s, drive, n: int, rooms, episodes: int, n_steps: int, coverage_ratio, log=print, learner="dcs"
+    s,
+    drive,
+    n: int,
+    rooms,
+    episodes: int,
+    n_steps: int,
+    coverage_ratio,
+    log=print,
+    *,
+    source: str,
+    learner: str = "dcs",
 ):
     """The seed x room dataset of :func:`evaluate_rooms` for any controller: ``drive(policy,
     p_sim, poses, keys)`` returns the host episode totals ``[R, K]`` (behaviour included, the
@@ -96,7 +116,8 @@ def drive_rooms(
     the run keys' ``rooms`` stream, the test world's simulator). The DCS controllers and the
     baselines' learners (:mod:`experiments.baselines.heldout`) drive the same episodes: the
     same start poses and keys in each room, so the wanderer's numbers are the same.
-    ``learner``: the controller's kind, kept in the attributes for the report's labels."""
+    ``source`` (the controllers' run directory) and ``learner`` (their kind, for the report's
+    labels) are kept in the attributes."""
     import xarray as xr
 
     cfg = s.config
@@ -141,7 +162,7 @@ def drive_rooms(
             ),
         },
         attrs={
-            "source": "",  # set by the caller
+            "source": source,
             "learner": learner,
             "episodes": episodes,
             "steps": n_steps,

@@ -18,7 +18,12 @@ import jax
 import jax.numpy as jnp
 
 from experiments.avoidance.program import Program
-from experiments.avoidance.rooms import COVERAGE_RATIO, drive_rooms
+from experiments.avoidance.rooms import (
+    COVERAGE_RATIO,
+    check_protocol,
+    drive_rooms,
+    protocol_steps,
+)
 from experiments.avoidance.rooms import main as rooms_main
 from experiments.baselines.run import load_trained
 
@@ -26,30 +31,37 @@ PROG = "python -m experiments.baselines.heldout"
 
 
 def evaluate_rooms(
-    run_dir, rooms, *, episodes: int = 8, steps: int | None = None, coverage_ratio=COVERAGE_RATIO
+    run_dir,
+    rooms=None,
+    *,
+    gap: float | None = None,
+    episodes: int = 8,
+    steps: int | None = None,
+    coverage_ratio=COVERAGE_RATIO,
 ):
     """The seed × room dataset of the baseline run ``run_dir`` in ``rooms`` (dicts of
-    :func:`sim.family.sample_room`), as :func:`experiments.avoidance.rooms.evaluate_rooms` gives
-    a DCS run's."""
-    from dcsjax.validation import check_int
-
-    check_int("evaluate_rooms: episodes", episodes, lo=1, hi=10_000)
+    :func:`sim.family.sample_room`; default the held-out set at ``gap``, or all of it), as
+    :func:`experiments.avoidance.rooms.evaluate_rooms` gives a DCS run's."""
+    rooms = check_protocol(rooms, gap, episodes, coverage_ratio)
     cfg, settings, progs, ts = load_trained(run_dir)
-    n_steps = check_int(
-        "evaluate_rooms: steps", cfg["run"]["eval_steps"] if steps is None else steps, lo=1
-    )
+    n_steps = protocol_steps(cfg, steps)
 
     def drive(policy, p, poses, keys):
         which = jnp.asarray(Program.POLICIES.index(policy), jnp.int32)
         return jax.device_get(progs.episodes(ts, p, poses, keys, which, n_steps, True))
 
-    s = progs.t.setup
     n = cfg["run"]["seeds"]
-    ds = drive_rooms(
-        s, drive, n, list(rooms), episodes, n_steps, coverage_ratio, learner=settings["algo"]
+    return drive_rooms(
+        progs.t.setup,
+        drive,
+        n,
+        rooms,
+        episodes,
+        n_steps,
+        coverage_ratio,
+        source=str(run_dir),
+        learner=settings["algo"],
     )
-    ds.attrs["source"] = str(run_dir)
-    return ds
 
 
 def main(argv=None) -> int:

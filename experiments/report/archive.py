@@ -201,6 +201,13 @@ def _condition(archive: Path, spec: dict) -> dict:
     return found[0]
 
 
+def _with_config(archive: Path, spec: dict) -> tuple[dict, dict]:
+    """The archived condition ``spec`` names (:func:`_condition`) and its record's run
+    configuration (``config.json``'s ``config``)."""
+    cfg = json.loads((archive / Path(spec["record"]).parent / "config.json").read_text())
+    return _condition(archive, spec), cfg["config"]
+
+
 def _useful_difference(u: dict, r: dict) -> str:
     """The difference of two useful fractions (``{k, n}``) with Newcombe's interval, in points:
     the runs' seeds are independent samples."""
@@ -220,8 +227,8 @@ def _versus_table(archive: Path, reference: dict, rows: list[dict]) -> str:
     from experiments.report.formatting import budget, pct
 
     def one(spec):
-        cfg = json.loads((archive / Path(spec["record"]).parent / "config.json").read_text())
-        return _condition(archive, spec), cfg["config"]["run"]["root_seed"]
+        row, cfg = _with_config(archive, spec)
+        return row, cfg["run"]["root_seed"]
 
     ref, _ = one(reference)
     head = [
@@ -329,9 +336,8 @@ def _capacity_table(archive: Path, reference: dict, rows: list[dict], bench: str
     scan = {r["n_max"]: r for r in scans[0]["rows"]}  # the benchmark's first seed count
 
     def one(spec):
-        cfg = json.loads((archive / Path(spec["record"]).parent / "config.json").read_text())
-        c = cfg["config"]
-        return _condition(archive, spec), c["run"]["root_seed"], c["controller"]["n_max"]
+        row, c = _with_config(archive, spec)
+        return row, c["run"]["root_seed"], c["controller"]["n_max"]
 
     ref, _, ref_n = one(reference)
     if ref_n not in scan:

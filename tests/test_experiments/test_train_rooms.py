@@ -233,7 +233,7 @@ def test_a_sweep_varies_the_curriculum_without_a_program_per_value(tiny_config, 
     base = tiny_config(*on, seeds=2)
     plan = SW.make_plan(base, SW.parse_grid(["run.curriculum_trials=100,1000"]), n_devices=1)
     (job,) = SW.setups(plan, tmp_path)
-    assert job.static.curriculum and job.static.n_seeds == 4
+    assert job.static.n_seeds == 4
     np.testing.assert_array_equal(job.params["curriculum"]["trials"], [100, 100, 1000, 1000])
     with pytest.raises(ConfigError, match="run.curriculum: this key fixes"):
         SW.parse_grid(["run.curriculum=off,least_gap"])
@@ -244,4 +244,4 @@ def test_a_sweep_varies_the_curriculum_without_a_program_per_value(tiny_config, 
     with pytest.raises(ConfigError, match=r"run.curriculum_trials"):
         tiny_config(*on, "run.curriculum_trials=0")
     off = tiny_config("run.train_family=train-v1", "run.train_rooms=4")
-    assert "curriculum" not in resolve(off).params and not resolve(off).static.curriculum
+    assert "curriculum" not in resolve(off).params
