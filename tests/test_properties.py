@@ -389,7 +389,7 @@ def _config_ranges():
             elif key.kind == "int":
                 out[f"{sec}.{k}"] = ("int", *key.range)
     out["run.max_segments"] = ("int", 4, 100_000)  # valid only from the worlds' size, below
-    for k in ("noise", "cone_width", "v_max", "omega_max", "x_min", "x_max"):
+    for k in ("noise", "cone_width", "v_min", "v_max", "omega_max", "x_min", "x_max"):
         rng, safe = SIM_RANGES[k]
         out[f"sim.{k}"] = ("real", rng, safe)
     out["sim.sonar"] = ("choice", ["realistic", "ideal"])

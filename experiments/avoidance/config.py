@@ -118,6 +118,7 @@ _DCS_FOR_SONAR = {"d": 1.0, "eps_b": 0.01, "eps_n": 0.001, "err_threshold": 5e4}
 _SIM_KEYS = {
     "noise": "relative sonar noise",
     "cone_width": "sonar cone opening (rad; 0: one ray)",
+    "v_min": "reverse velocity limit (m/s, <= 0; the preset 0 drives forward only)",
     "v_max": "forward velocity limit (m/s)",
     "omega_max": "turn-rate limit (rad/s)",
     "x_min": "sonar range minimum (m)",

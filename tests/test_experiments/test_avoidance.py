@@ -109,6 +109,30 @@ def test_psi_matches_eqs_17_18(tiny_config):
     assert float(sim.psi(s2, p)) == pytest.approx(float(sim.psi(s, p)))
 
 
+def test_reversing_is_a_setting_the_robot_obeys(tiny_config):
+    """``sim.v_min`` < 0 (an ablation of #28) reaches both worlds' parameters, and a command to
+    reverse then drives the robot backwards as the acceleration limit allows: from rest, with
+    ``n`` sub-steps of ``h = dt / n``, sub-step ``k`` moves at ``-acc_v h k``, so one control
+    period covers ``acc_v h^2 n (n + 1) / 2`` behind it. At the preset 0 it does not move."""
+    n = 4  # the command's 0.3 m/s is not reached in one period
+    for v_min, moved in ((-0.3, True), (None, False)):
+        over = {} if v_min is None else {"sim.v_min": v_min}
+        params = build_params(tiny_config(over=over))
+        p = params["sim_train"]
+        assert float(params["sim_test"].v_min) == float(p.v_min) == np.float32(v_min or 0.0)
+        pose = p.world.start  # the training world's start: free around it
+        new, vel, bumped, dist = sim.drive(pose, jnp.zeros(2), jnp.array([-0.3, 0.0]), p, n)
+        h = float(p.dt) / n
+        want = float(p.acc_v) * h * h * n * (n + 1) / 2 if moved else 0.0
+        assert not bool(bumped)
+        assert float(dist) == pytest.approx(want, rel=1e-5)
+        back = -want * np.array([np.cos(pose[2]), np.sin(pose[2]), 0.0])
+        np.testing.assert_allclose(np.asarray(new - pose), back, atol=1e-6)
+        assert float(vel[0]) == pytest.approx(-float(p.acc_v) * float(p.dt) if moved else 0.0)
+    with pytest.raises(ConfigError, match=r"SimParams\.v_min = 0\.1.*out of range"):
+        build_params(tiny_config(over={"sim.v_min": 0.1}))
+
+
 # ---- the learned criterion -------------------------------------------------------------------
 
 
