@@ -115,6 +115,7 @@ class SimParams:
     psi_weights: jax.Array  # f32[K] c_i of eq. 18 (the reward, sim.reward): 1 on sonars 0-3
     reward_collision: jax.Array  # r_final: the reinforcement when a collision ends a trial
     reward_progress: jax.Array  # a variant (not the paper's): reinforcement per metre driven
+    reward_final_adds: jax.Array  # a variant: on the colliding step, r_final + this * dPsi
     world: World
 
     def replace(self, **kw) -> SimParams:
@@ -161,6 +162,7 @@ def make_params(
         psi_weights=(np.arange(k) < min(4, k)).astype(np.float32),  # eq. 18: the front sonars
         reward_collision=-100.0,  # r_final (paper §4.2)
         reward_progress=0.0,  # 0: the paper's reward (a variant rewards progress per metre)
+        reward_final_adds=0.0,  # [decision] 0: r_final replaces dPsi on the colliding step
     )
     unknown = set(overrides) - set(values) - {"world"}
     if unknown:
@@ -218,6 +220,7 @@ PARAM_RANGES = {
     "heading_jitter": (0.0, 3.1416, False, False),
     "reward_collision": (-1e6, 0.0, False, False),
     "reward_progress": (0.0, 1e4, False, False),
+    "reward_final_adds": (0.0, 1.0, False, False),
 }
 
 

@@ -116,6 +116,7 @@ class NumpyLabmate:
                 "orient_margin",
                 "reward_collision",
                 "reward_progress",
+                "reward_final_adds",
             )
         }
         self.psi_weights = np.asarray(params.psi_weights, np.float64)
@@ -169,12 +170,14 @@ class NumpyLabmate:
         return num / den
 
     def reward(self, prev_readings, readings, collision: bool, distance: float = 0.0) -> float:
-        """The environment's reward: Ψ(s_t) − Ψ(s_{t−1}), ``reward_collision`` at a collision,
-        plus ``reward_progress`` per metre driven."""
+        """The environment's reward: Ψ(s_t) − Ψ(s_{t−1}), ``reward_collision`` at a collision
+        (plus ``reward_final_adds`` times the difference), plus ``reward_progress`` per metre
+        driven."""
+        d = self.psi(readings) - self.psi(prev_readings)
         if collision:
-            r = self.p["reward_collision"]
+            r = self.p["reward_collision"] + self.p["reward_final_adds"] * d
         else:
-            r = self.psi(readings) - self.psi(prev_readings)
+            r = d
         return r + self.p["reward_progress"] * distance
 
     def step(self, action):

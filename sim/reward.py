@@ -7,6 +7,10 @@ definition. Its weights are traced fields of :class:`sim.SimParams`, so a sweep 
 * ``psi_weights`` (``c_i`` of eq. 18, one per sonar; 1 for the four front sonars 0-3,
   0 otherwise, as in the paper);
 * ``reward_collision`` (``r_final``, the reinforcement when a collision ends the trial; -100);
+* ``reward_final_adds`` (a variant, 0 by default): on the step that collides, the reinforcement
+  is ``r_final + a · (Ψ(s_t) − Ψ(s_{t−1}))``. **[decision]** The paper gives ``r_final`` "when the
+  robot comes closer than 20 cm" without saying whether it replaces the step's ``Ψ`` difference
+  or adds to it; we read it as replacing (``a = 0``), and ``a = 1`` adds it (an ablation);
 * ``reward_progress`` (a named variant, **not the paper's**: reinforcement per metre driven in
   the step, 0 by default). The paper's return telescopes to at most ``1 − Ψ(s_t)``, which
   standing still in open space maximises (docs/design.md §10); ``w`` per metre makes driving pay: at
@@ -14,7 +18,8 @@ definition. Its weights are traced fields of :class:`sim.SimParams`, so a sweep 
 
 Eq. 17: ``φ(x) = sqrt((x − x_min)/(x_max − x_min))`` (clipped to [0, 1]).
 Eq. 18: ``Ψ(s) = Σ c_i φ(s_i) / Σ c_i``.
-Reinforcement: ``r(t) = Ψ(s_t) − Ψ(s_{t−1})``, or ``r_final`` when the step collided; plus
+Reinforcement: ``r(t) = Ψ(s_t) − Ψ(s_{t−1})``, or ``r_final`` when the step collided (plus
+``reward_final_adds`` times the difference); plus
 ``reward_progress × d_t`` for the distance ``d_t`` driven in the step **[decision]** (on every
 step, the colliding one included: the metres were driven).
 """
@@ -37,10 +42,12 @@ def psi(readings, params):
 
 def from_potentials(prev_psi, psi_now, collision, params, distance=0.0):
     """The reinforcement from the potentials ``Ψ(s_{t−1})`` and ``Ψ(s_t)``: their difference,
-    or ``params.reward_collision`` when the step collided; plus ``params.reward_progress`` per
+    or ``params.reward_collision`` when the step collided (plus ``params.reward_final_adds``
+    times the difference: 0 replaces it, 1 adds to it); plus ``params.reward_progress`` per
     metre of ``distance`` driven in the step. A caller that keeps ``Ψ`` of the current
     readings (as the experiment's loop does) computes each ``Ψ`` once."""
-    r = jnp.where(collision, params.reward_collision, psi_now - prev_psi)
+    d = psi_now - prev_psi
+    r = jnp.where(collision, params.reward_collision + params.reward_final_adds * d, d)
     return r + params.reward_progress * distance
 
 

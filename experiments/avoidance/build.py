@@ -94,6 +94,7 @@ def build_params(cfg: dict, check_only: bool = False, worlds: tuple | None = Non
     s = {k: v for k, v in cfg["sim"].items() if k != "sonar" and v is not None}
     s["reward_collision"] = cfg["reward"]["collision"]
     s["reward_progress"] = cfg["reward"]["progress"]
+    s["reward_final_adds"] = cfg["reward"]["final_adds"]
     train, test = load_worlds(cfg) if worlds is None else worlds
     cull = cfg["run"]["cull_slots"]
 

@@ -256,6 +256,16 @@ _KEYS: list[Key] = [
         help="variant (not the paper's): reinforcement per metre driven; 0 = paper mode",
         checked_by="SimParams",
     ),
+    Key(
+        "reward",
+        "final_adds",
+        0.0,
+        False,
+        range=SIM_RANGES["reward_final_adds"],
+        help="variant: on a collision r_final + this x dPsi (0 = r_final replaces dPsi, our "
+        "reading of the paper; 1 = added)",
+        checked_by="SimParams",
+    ),
     # [decision] calibrated against the hand-coded wanderer of sim.render (0.41-0.46 m/s and
     # 0-6.4 collisions per 100 m in the training world; 1.7-57 in the test world, 8 seeds)
     Key("criterion", "speed", 0.1, False, range=(0.0, 10.0, False, False), help="m/s"),

@@ -53,6 +53,35 @@ def test_progress_is_a_traced_config_key():
         A.resolve_config(sets=["reward.progress=-1"])
 
 
+def test_final_adds_weights_the_psi_difference_on_the_colliding_step():
+    """reward.final_adds = a: a colliding step earns r_final + a·(Ψ_t − Ψ_{t−1}) (a = 0, the
+    default, is our reading of the paper: r_final replaces the difference); a step without a
+    collision is unchanged. Against the hand computation and the NumPy reference, traced (one
+    compilation for every a), and a config key that reaches both worlds."""
+    prev = jnp.array([2.0, 1.5, 1.0, 2.0, 1.0, 1.0, 1.0, 1.0])
+    now = jnp.array([0.3, 1.4, 1.2, 0.5, 1.0, 1.0, 1.0, 1.0])
+    phi = lambda x: np.sqrt((np.asarray(x[:4]) - 0.2) / 1.8).mean()  # noqa: E731
+    d = phi(now) - phi(prev)
+    assert d < -0.2  # the readings closed in: adding the difference makes the collision cost more
+    f = jax.jit(sim.reinforcement)
+    for a in (0.0, 0.5, 1.0):
+        p = _params(reward_final_adds=a, reward_progress=5.0)
+        ref = NumpyLabmate(p, sim.SimConfig())
+        for collision, want in [(True, -100.0 + a * d), (False, d)]:
+            r = float(f(prev, now, collision, p, 0.04))
+            assert r == pytest.approx(want + 5.0 * 0.04, abs=1e-5), (a, collision)
+            assert r == pytest.approx(
+                ref.reward(np.asarray(prev), np.asarray(now), collision, 0.04)
+            )
+    assert f._cache_size() == 1  # a and collision are traced: one compilation
+    p = build_params(A.resolve_config(sets=["reward.final_adds=1"]))
+    assert float(p["sim_train"].reward_final_adds) == 1.0 == float(p["sim_test"].reward_final_adds)
+    assert float(build_params(A.resolve_config())["sim_train"].reward_final_adds) == 0.0
+    assert ("reward", "final_adds") not in STATIC_KEYS
+    with pytest.raises(Exception, match=r"SimParams\.reward_final_adds = 2\.0 is out of range"):
+        A.resolve_config(sets=["reward.final_adds=2"])
+
+
 def test_eq14_as_printed_equals_beta_sigma_set_to_beta_mu():
     """With eq14_as_printed = 1 the σ update uses β_μ (the rate eq. 14 prints): one step equals
     the step with beta_sigma = beta_mu exactly, and differs from the default's."""
