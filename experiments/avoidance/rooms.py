@@ -255,7 +255,8 @@ def levels(ds):
 
 def rooms_summary(ds, share: float = 0.9) -> list[dict]:
     """Per least gap: the fraction of seed-room pairs useful, the fraction of seeds useful in
-    at least ``share`` of the rooms, and medians over rooms of the learned controllers' and
+    at least ``share`` of the rooms, each seed's fraction of rooms useful (in seed order: what
+    a comparison of two runs tests), and medians over rooms of the learned controllers' and
     the wanderer's collisions per 100 m, speed and coverage."""
     rows = []
     for g, d in levels(ds):
@@ -274,6 +275,7 @@ def rooms_summary(ds, share: float = 0.9) -> list[dict]:
                 f"seeds_useful_in_{round(100 * share)}pct_of_rooms": float(
                     (per_seed >= share).mean()
                 ),
+                "rooms_useful_per_seed": [float(v) for v in per_seed],
                 "collisions_per_100m": med("collisions_per_100m"),
                 "wanderer_collisions_per_100m": med("wanderer_collisions_per_100m"),
                 "speed": med("speed"),
@@ -458,8 +460,7 @@ def main(argv=None, *, prog: str = "python -m experiments.avoidance.rooms", eval
         print(f"error: {e}", file=sys.stderr)
         return 2
     rows = rooms_summary(ds)
-    for r in rows:
-        print(json.dumps(r))
+    print(summary_table(rows), end="")  # --json keeps every number, per seed included
     if a.json:
         from experiments.avoidance.summary import provenance
 
