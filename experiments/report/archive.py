@@ -155,6 +155,90 @@ def _rooms_summary(archive: Path, record: str) -> str:
     return summary_table(json.loads((archive / record).read_text())["summary"])
 
 
+def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float = 0.9) -> str:
+    """Archived rooms summaries (``rooms --json``: validation or held-out rooms) against a
+    reference's, one row each (``{"record": NAME/FILE.json, "label": TEXT}``), at each record's
+    one least gap: seeds useful in at least ``share`` of the rooms and its difference from the
+    reference's (Newcombe), each seed's share of rooms useful (quartiles), its median
+    difference and Mann-Whitney p with Holm's correction over the table's rows (a summary
+    without the per-seed shares, written before they were stored, gets dashes there), the
+    seed-room pairs useful, and the medians of collisions, speed and coverage."""
+    import numpy as np
+
+    from dcsjax.stats import newcombe_interval, wilson_interval
+    from experiments.avoidance.summary import markdown_table
+    from experiments.report.formatting import _p, _points
+    from experiments.report.tables import shares_versus, with_holm
+
+    def level(spec):
+        summary = json.loads((archive / spec["record"]).read_text())["summary"]
+        if len(summary) != 1:
+            raise ConfigError(f"{TABLES}: {spec['record']} holds {len(summary)} least gaps, not 1")
+        return summary[0]
+
+    ref = level(reference)
+    tests = []
+    for spec in rows:
+        r = level(spec)
+        both = "rooms_useful_per_seed" in r and "rooms_useful_per_seed" in ref
+        tests.append(
+            shares_versus(r["rooms_useful_per_seed"], ref["rooms_useful_per_seed"], share)
+            if both
+            else None
+        )
+    done = with_holm([t for t in tests if t is not None])
+    tests = [done.pop(0) if t is not None else None for t in tests]
+    key = f"seeds_useful_in_{round(100 * share)}pct_of_rooms"
+    body = []
+    for spec, t in [(reference, None), *zip(rows, tests)]:
+        r = level(spec)
+        k = round(r[key] * r["seeds"])
+        lo, hi = wilson_interval(k, r["seeds"])
+        shares = r.get("rooms_useful_per_seed")
+        q = (
+            "—"
+            if shares is None
+            else " / ".join(f"{100 * v:.0f}" for v in np.quantile(shares, [0.25, 0.5, 0.75]))
+        )
+        if spec is reference:
+            diff = median = p = "—"
+        else:
+            kr = round(ref[key] * ref["seeds"])
+            d = newcombe_interval(k, r["seeds"], kr, ref["seeds"])
+            diff = _points(d)
+            median = "—" if t is None else _points(t["rooms_useful_per_seed_median_difference"])
+            p = "—" if t is None else _p(t)
+        body.append(
+            [
+                spec["label"],
+                f"{r['min_gap']:g} m",
+                f"{r['seeds']} × {r['rooms']}",
+                f"{100 * r[key]:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]",
+                diff,
+                q,
+                median,
+                p,
+                f"{100 * r['pairs_useful']:.0f} %",
+                f"{r['collisions_per_100m']:.1f} / {r['wanderer_collisions_per_100m']:.1f}",
+                f"{r['speed']:.2f} / {r['wanderer_speed']:.2f}",
+            ]
+        )
+    head = [
+        "setting",
+        "least gap",
+        "seeds × rooms",
+        f"seeds useful in ≥ {100 * share:.0f} % of rooms",
+        f"difference from {reference['label']} (95 % Newcombe)",
+        "rooms useful per seed, % (q25 / median / q75)",
+        "median difference",
+        "Mann-Whitney p (Holm)",
+        "seed-room pairs useful",
+        "collisions / 100 m: learned / wanderer (medians)",
+        "speed m/s: learned / wanderer",
+    ]
+    return markdown_table(head, body)
+
+
 def _heldout(archive: Path, record: str) -> str:
     from experiments.report.formatting import heldout_markdown
 
@@ -385,6 +469,7 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "costs_table": _costs_table,
     "condition_card": _condition_card,
     "rooms_summary": _rooms_summary,
+    "rooms_versus": _rooms_versus,
     "heldout": _heldout,
     "heldout_versus": _heldout_versus,
     "ledger": _ledger_table,

@@ -564,20 +564,27 @@ def heldout_versus(a: tuple[dict, object], ref: tuple[dict, object], share: floa
         ua = np.asarray(da.useful.sel(room=rooms), bool).mean(1)
         ur = np.asarray(dr.useful.sel(room=rooms), bool).mean(1)
         rows.append(
-            {
-                "a": la,
-                "reference": lr,
-                "min_gap": g,
-                "rooms": len(rooms),
-                "seeds_useful_in_share_difference": fraction_difference(ua >= share, ur >= share),
-                "rooms_useful_per_seed_median_difference": _est(
-                    difference_ci(ua, ur, statistic="median", seed=BOOT_SEED)
-                ),
-                "mann_whitney_p": float(mann_whitney(ua, ur).pvalue),
-                "share": share,
-            }
+            {"a": la, "reference": lr, "min_gap": g, "rooms": len(rooms)}
+            | shares_versus(ua, ur, share)
         )
     return rows
+
+
+def shares_versus(ua, ur, share: float = 0.9) -> dict:
+    """Two runs' per-seed fractions of rooms useful (``ua``, ``ur``: one per seed, at one least
+    gap): the difference of the fractions of seeds useful in at least ``share`` of the rooms
+    (Newcombe), the median difference of the per-seed fractions (bootstrap interval) and the
+    Mann-Whitney p of the two samples (the seeds of two runs as independent samples:
+    conservative where the runs share seeds)."""
+    ua, ur = np.asarray(ua, float), np.asarray(ur, float)
+    return {
+        "seeds_useful_in_share_difference": fraction_difference(ua >= share, ur >= share),
+        "rooms_useful_per_seed_median_difference": _est(
+            difference_ci(ua, ur, statistic="median", seed=BOOT_SEED)
+        ),
+        "mann_whitney_p": float(mann_whitney(ua, ur).pvalue),
+        "share": share,
+    }
 
 
 def record(

@@ -624,3 +624,59 @@ def test_the_capacity_table_prices_each_capacity_by_the_benchmark(tmp_path):
     (tmp_path / "small.json").write_text(json.dumps({"capacity": [{"rows": rows[:1]}]}))
     with pytest.raises(AR.ConfigError, match="no row for the reference's n_max = 100"):
         AR.render(tmp_path, spec)
+
+
+def test_the_rooms_versus_table_compares_seed_shares_with_holm(tmp_path):
+    """rooms_versus: rooms summaries against a reference's: seeds useful in >= 90 % of the
+    rooms with Wilson's interval and Newcombe's for the difference, the per-seed shares'
+    quartiles and Mann-Whitney p, Holm-corrected over the rows that have shares (a summary
+    written before the shares were stored gets dashes, and is not in the family)."""
+    import json
+
+    from dcsjax.stats import mann_whitney, newcombe_interval
+    from experiments.report import archive as AR
+
+    rng = np.random.default_rng(0)
+
+    def summary(name, shares, with_shares=True):
+        shares = np.asarray(shares, float)
+        row = {
+            "min_gap": 1.1,
+            "rooms": 50,
+            "seeds": shares.size,
+            "pairs_useful": float(shares.mean()),
+            "seeds_useful_in_90pct_of_rooms": float((shares >= 0.9).mean()),
+            "collisions_per_100m": 3.5,
+            "wanderer_collisions_per_100m": 5.5,
+            "speed": 0.34,
+            "wanderer_speed": 0.39,
+        }
+        if with_shares:
+            row["rooms_useful_per_seed"] = shares.tolist()
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "validation.json").write_text(json.dumps({"summary": [row]}))
+        return shares
+
+    ref = summary("ref", rng.integers(25, 47, 32) / 50)
+    a = summary("a", rng.integers(35, 50, 32) / 50)
+    summary("b", rng.integers(25, 47, 32) / 50, with_shares=False)
+    c = summary("c", rng.integers(30, 48, 32) / 50)
+    spec = {
+        "render": "rooms_versus",
+        "reference": {"record": "ref/validation.json", "label": "uniform"},
+        "rows": [{"record": f"{n}/validation.json", "label": n.upper()} for n in ("a", "b", "c")],
+    }
+    r0, ra, rb, rc = AR.render(tmp_path, spec).splitlines()[2:]
+    k_ref, k_a = int((ref >= 0.9).sum()), int((a >= 0.9).sum())
+    d = newcombe_interval(k_a, 32, k_ref, 32)
+    assert f"| {100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}] |" in ra
+    q = " / ".join(f"{100 * v:.0f}" for v in np.quantile(a, [0.25, 0.5, 0.75]))
+    assert f"| {q} |" in ra
+    pa, pc = mann_whitney(a, ref).pvalue, mann_whitney(c, ref).pvalue
+    lo, hi = sorted([pa, pc])
+    holm = {lo: 2 * lo, hi: max(2 * lo, hi)}  # Holm over the two rows with shares
+    assert f"| {pa:.2g} ({min(1.0, holm[pa]):.2g}) |" in ra
+    assert f"| {pc:.2g} ({min(1.0, holm[pc]):.2g}) |" in rc
+    dashes = [line.split(" | ").count("—") for line in (r0, rb)]
+    assert dashes == [3, 3]  # the reference: no differences (it has quartiles); B: no shares
+    assert r0.startswith("| uniform | 1.1 m | 32 × 50 |")
