@@ -384,9 +384,33 @@ def write_results(odir: Path | None, arrays: dict, meta: dict, summary: dict, pr
         R.atomic_write_text(odir / "summary.json", json.dumps(summary, indent=1))
 
 
+def cpu_info(cpuinfo: str | None = None) -> dict:
+    """The host CPU's model name and its vector extensions (the ``sse4*``, ``avx*``, ``fma``
+    and ``amx*`` flags of ``/proc/cpuinfo``; ``platform.processor()`` and no flags where it
+    does not exist). XLA's CPU code is compiled for the host's extensions, so the same program
+    can round differently on another CPU: results are bit-identical only on the same kind
+    (docs/reliability.md)."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            cpuinfo = ""
+    fields = {}
+    for line in cpuinfo.splitlines():
+        k, sep, v = line.partition(":")
+        if sep and k.strip() not in fields:
+            fields[k.strip()] = v.strip()
+    flags = fields.get("flags", "").split()
+    vector = sorted(f for f in flags if f.startswith(("sse4", "avx", "amx")) or f == "fma")
+    return {
+        "model": fields.get("model name") or platform.processor() or "unknown",
+        "vector": vector,
+    }
+
+
 def provenance(argv: list[str], program: str = "python -m experiments.avoidance") -> dict:
     """Package version, the code's git commit (``unknown`` outside a checkout), JAX version,
-    Python, machine, devices and the command line."""
+    Python, machine, CPU (:func:`cpu_info`), devices and the command line."""
     import jax
 
     import dcsjax
@@ -402,6 +426,7 @@ def provenance(argv: list[str], program: str = "python -m experiments.avoidance"
         "jax_version": jax.__version__,
         "python": platform.python_version(),
         "machine": platform.machine(),
+        "cpu": cpu_info(),
         "devices": [str(d) for d in jax.devices()],
         "command": " ".join([program, *argv]),
     }

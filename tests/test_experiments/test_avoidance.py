@@ -438,3 +438,21 @@ def test_training_cost_counts_the_finished_trials_steps_and_the_chunks_time(tiny
         else:
             assert tr["seconds_to_first_check"][s] is None
     assert "seconds_to_first_check" not in arrays  # times stay out of the results arrays
+
+
+def test_provenance_names_the_cpu_and_its_vector_extensions():
+    """Bit-identity holds on the same kind of CPU only (XLA compiles for the host's vector
+    extensions), so the provenance records the model and the sse4/avx/fma/amx flags of the
+    first processor of /proc/cpuinfo, sorted; without the file, no flags."""
+    from experiments.avoidance.summary import cpu_info
+
+    text = (
+        "processor\t: 0\nmodel name\t: Some CPU 9000\nflags\t\t: fpu sse2 sse4_2 avx2 fma "
+        "avx512f amx_tile sha_ni\n\nprocessor\t: 1\nmodel name\t: Other\nflags\t\t: avx\n"
+    )
+    got = cpu_info(text)
+    assert got == {
+        "model": "Some CPU 9000",
+        "vector": ["amx_tile", "avx2", "avx512f", "fma", "sse4_2"],
+    }
+    assert cpu_info("")["vector"] == []
