@@ -167,7 +167,7 @@ def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float
 
     from dcsjax.stats import newcombe_interval, wilson_interval
     from experiments.avoidance.summary import markdown_table
-    from experiments.report.formatting import _p, _points
+    from experiments.report.formatting import p_text, points_text
     from experiments.report.tables import shares_versus, with_holm
 
     def level(spec):
@@ -205,9 +205,9 @@ def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float
         else:
             kr = round(ref[key] * ref["seeds"])
             d = newcombe_interval(k, r["seeds"], kr, ref["seeds"])
-            diff = _points(d)
-            median = "—" if t is None else _points(t["rooms_useful_per_seed_median_difference"])
-            p = "—" if t is None else _p(t)
+            diff = points_text(d)
+            median = "—" if t is None else points_text(t["rooms_useful_per_seed_median_difference"])
+            p = "—" if t is None else p_text(t)
         body.append(
             [
                 spec["label"],

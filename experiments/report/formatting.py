@@ -20,12 +20,12 @@ def pct(f: dict) -> str:
     return f"{100 * f['fraction']:.{nd}f} % [{100 * lo:.{nd}f}, {100 * hi:.{nd}f}]"
 
 
-def _points(d) -> str:
+def points_text(d) -> str:
     """A difference of fractions ``[value, low, high]`` in percentage points."""
     return f"{100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}]"
 
 
-def _p(row) -> str:
+def p_text(row) -> str:
     """A Mann-Whitney p-value with its Holm adjustment over the table (when there is one)."""
     p = f"{row['mann_whitney_p']:.2g}"
     return p + (f" ({row['mann_whitney_p_holm']:.2g})" if "mann_whitney_p_holm" in row else "")
@@ -289,9 +289,9 @@ def heldout_versus_markdown(rows: list[dict]) -> str:
             f"{name(v['a'])} vs {name(v['reference'])}",
             f"{v['min_gap']:g} m",
             str(v["rooms"]),
-            _points(v["seeds_useful_in_share_difference"]),
-            _points(v["rooms_useful_per_seed_median_difference"]),
-            _p(v),
+            points_text(v["seeds_useful_in_share_difference"]),
+            points_text(v["rooms_useful_per_seed_median_difference"]),
+            p_text(v),
         ]
         for v in rows
     ]
@@ -417,11 +417,11 @@ def markdown(
             lines.append(
                 [
                     f"{name(v['a'])} vs {name(v['reference'])}",
-                    _points(v["learned_difference"]),
-                    _points(v["useful_difference"]),
+                    points_text(v["learned_difference"]),
+                    points_text(v["useful_difference"]),
                     _interval(v["collisions_total_median_difference"], "{:+.0f}"),
                     _interval(v["p_fewer_collisions_total"]),
-                    _p(v),
+                    p_text(v),
                 ]
             )
         text += "\n\n" + markdown_table(
@@ -441,12 +441,12 @@ def markdown(
             lines.append(
                 [
                     _pair_name(e["a"], e["b"]),
-                    _points(e["learned_difference"]),
-                    _points(e["useful_difference"]),
+                    points_text(e["learned_difference"]),
+                    points_text(e["useful_difference"]),
                     _interval(e["speed_median_difference"], "{:+.3f}"),
                     _interval(e["collisions_median_difference"], "{:+.2f}"),
                     _interval(e["p_fewer_collisions"]),
-                    _p(e),
+                    p_text(e),
                     "; ".join(
                         "—" if e[k] is None else str(e[k])
                         for k in ("seeds_needed_for_learned", "seeds_needed_for_useful")
