@@ -165,7 +165,7 @@ def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float
     seed-room pairs useful, and the medians of collisions, speed and coverage."""
     import numpy as np
 
-    from dcsjax.stats import newcombe_interval, wilson_interval
+    from dcsjax.stats import wilson_interval
     from experiments.avoidance.summary import markdown_table
     from experiments.report.formatting import p_text, points_text
     from experiments.report.tables import shares_versus, with_holm
@@ -176,10 +176,9 @@ def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float
             raise ConfigError(f"{TABLES}: {spec['record']} holds {len(summary)} least gaps, not 1")
         return summary[0]
 
-    ref = level(reference)
+    ref, levels = level(reference), [level(spec) for spec in rows]
     tests = []
-    for spec in rows:
-        r = level(spec)
+    for r in levels:
         both = "rooms_useful_per_seed" in r and "rooms_useful_per_seed" in ref
         tests.append(
             shares_versus(r["rooms_useful_per_seed"], ref["rooms_useful_per_seed"], share)
@@ -190,9 +189,9 @@ def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float
     tests = [done.pop(0) if t is not None else None for t in tests]
     key = f"seeds_useful_in_{round(100 * share)}pct_of_rooms"
     body = []
-    for spec, t in [(reference, None), *zip(rows, tests)]:
-        r = level(spec)
-        k = round(r[key] * r["seeds"])
+    counts = [{"k": round(r[key] * r["seeds"]), "n": r["seeds"]} for r in [ref, *levels]]
+    for spec, r, c, t in zip([reference, *rows], [ref, *levels], counts, [None, *tests]):
+        k = c["k"]
         lo, hi = wilson_interval(k, r["seeds"])
         shares = r.get("rooms_useful_per_seed")
         q = (
@@ -203,9 +202,7 @@ def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float
         if spec is reference:
             diff = median = p = "—"
         else:
-            kr = round(ref[key] * ref["seeds"])
-            d = newcombe_interval(k, r["seeds"], kr, ref["seeds"])
-            diff = points_text(d)
+            diff = _useful_difference(c, counts[0])
             median = "—" if t is None else points_text(t["rooms_useful_per_seed_median_difference"])
             p = "—" if t is None else p_text(t)
         body.append(
@@ -296,9 +293,9 @@ def _useful_difference(u: dict, r: dict) -> str:
     """The difference of two useful fractions (``{k, n}``) with Newcombe's interval, in points:
     the runs' seeds are independent samples."""
     from dcsjax.stats import newcombe_interval
+    from experiments.report.formatting import points_text
 
-    d = newcombe_interval(u["k"], u["n"], r["k"], r["n"])
-    return f"{100 * d[0]:+.0f} points [{100 * d[1]:+.0f}, {100 * d[2]:+.0f}]"
+    return points_text(newcombe_interval(u["k"], u["n"], r["k"], r["n"]))
 
 
 def _versus_table(archive: Path, reference: dict, rows: list[dict]) -> str:

@@ -83,7 +83,6 @@ def test_the_summary_counts_per_gap(ds):
     # each seed's share of the level's rooms, in seed order
     for r, cols in zip(rows, (slice(0, 2), slice(2, 3))):
         assert r["rooms_useful_per_seed"] == [pytest.approx(v) for v in u[:, cols].mean(1)]
-        assert len(r["rooms_useful_per_seed"]) == ds.sizes["seed"]
 
 
 def test_bad_arguments_are_refused(run_dir, rooms):
