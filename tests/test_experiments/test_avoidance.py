@@ -326,7 +326,9 @@ def test_the_reward_is_the_environments_with_traced_weights(tiny_config):
     assert float(sim.reinforcement(prev, now, False, p)) == pytest.approx(phi.mean() - 1.0, 1e-6)
     assert float(sim.reinforcement(prev, now, True, p)) == -50.0  # r_final from the config
     # the weights c_i of eq. 18 are traced: a rear sonar may count, without recompiling
-    f = jax.jit(sim.reinforcement)
+    # a wrapper of this test's own: jax.jit(sim.reinforcement) in another test of the same
+    # worker would share its compilation cache, and _cache_size would count its entries too
+    f = jax.jit(lambda *args: sim.reinforcement(*args))
     f(prev, now, False, p)
     w = p.replace(psi_weights=p.psi_weights.at[4].set(1.0))
     want = (phi.sum() + np.sqrt(0.1 / 1.8)) / 5 - (4.0 + np.sqrt(0.8 / 1.8)) / 5

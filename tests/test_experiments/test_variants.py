@@ -63,7 +63,9 @@ def test_final_adds_weights_the_psi_difference_on_the_colliding_step():
     phi = lambda x: np.sqrt((np.asarray(x[:4]) - 0.2) / 1.8).mean()  # noqa: E731
     d = phi(now) - phi(prev)
     assert d < -0.2  # the readings closed in: adding the difference makes the collision cost more
-    f = jax.jit(sim.reinforcement)
+    # a wrapper of this test's own: jax.jit(sim.reinforcement) in another test of the same
+    # worker would share its compilation cache, and _cache_size would count its entries too
+    f = jax.jit(lambda *args: sim.reinforcement(*args))
     for a in (0.0, 0.5, 1.0):
         p = _params(reward_final_adds=a, reward_progress=5.0)
         ref = NumpyLabmate(p, sim.SimConfig())
