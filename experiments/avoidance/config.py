@@ -312,6 +312,21 @@ _KEYS: list[Key] = [
         (1, 1_000_000),
         help="chunks between periodic checks",
     ),
+    # [decision] off by default (paper mode and the archived runs have no such check): one more
+    # check before any learning, at trial 0, from its own key stream ("start_check"), so that
+    # "before learning" is measured by the checks' protocol, a prior that already meets the
+    # criterion can stop at once (criterion.early_stop), and the training collisions until the
+    # first passing check can be 0. It changes no training record.
+    Key(
+        "evaluation",
+        "check_at_start",
+        0,
+        True,
+        "int",
+        (0, 1),
+        help="1: a periodic check at trial 0, before any learning (needs "
+        "evaluation.check_episodes > 0)",
+    ),
     Key("run", "seeds", 16, True, "int", (1, 1_000_000)),
     Key("run", "trials", 1000, True, "int", (1, 10_000_000), help="training trials per seed"),
     Key("run", "root_seed", 0, True, "int", (0, 2**31 - 1)),
@@ -553,6 +568,11 @@ def validate_config(cfg: dict) -> None:
         raise ConfigError(
             f"criterion.early_stop = {cfg['criterion']['early_stop']} needs periodic checks: "
             "set evaluation.check_episodes to a value in [1, 10000] (e.g. 8)"
+        )
+    if cfg["evaluation"]["check_at_start"] and cfg["evaluation"]["check_episodes"] == 0:
+        raise ConfigError(
+            "evaluation.check_at_start = 1 needs periodic checks: set "
+            "evaluation.check_episodes to a value in [1, 10000] (e.g. 8)"
         )
     from experiments.avoidance.build import build_params
 

@@ -59,7 +59,8 @@ def _sigint_to_flag(enabled: bool, log):
 
 
 def _resume_state(setup: Setup, check_cfg: dict, n_chunks_max: int, log, prefix: str):
-    """The carry, evaluations, first chunk and earlier wall time from the checkpoint."""
+    """The carry, evaluations, first chunk, earlier wall time and the check at trial 0 (None
+    without one) from the checkpoint."""
     ckpt = setup.checkpoint
     template = setup.real(jax.device_get(setup.program.init(setup.run_keys, setup.params)))
     carry, meta = R.load_checkpoint(ckpt, template)
@@ -84,7 +85,13 @@ def _resume_state(setup: Setup, check_cfg: dict, n_chunks_max: int, log, prefix:
         f"{prefix}resuming after chunk {saved_chunk} ({meta['trials_min']} trials done on "
         "every run)"
     )
-    return carry, evals, saved_chunk + 1, float(meta.get("wall_seconds", 0.0))
+    return (
+        carry,
+        evals,
+        saved_chunk + 1,
+        float(meta.get("wall_seconds", 0.0)),
+        meta.get("start_check"),
+    )
 
 
 def run(
@@ -110,11 +117,18 @@ def run(
     real = setup.real
     ckpt = setup.checkpoint
     if resume and ckpt is not None and ckpt.with_suffix(".json").exists():
-        carry, evals, chunk0, wall_before = _resume_state(
+        carry, evals, chunk0, wall_before, start = _resume_state(
             setup, check_cfg, n_chunks_max, log, prefix
         )
     else:
-        carry, evals, chunk0, wall_before = prog.init(skeys, params), [], 0, 0.0
+        carry, evals, chunk0, wall_before, start = prog.init(skeys, params), [], 0, 0.0, None
+        if st.check_episodes and cfg["evaluation"]["check_at_start"]:
+            carry, start = _check(prog, carry, params, skeys, cfg, 0, stream="start_check")
+            start = {k: np.asarray(v)[:n_real].tolist() for k, v in start.items()}
+            log(
+                f"{prefix}check at trial 0, before learning: met the criterion "
+                f"{int(np.sum(start['meets']))} of {n_real}"
+            )
     train_keys = setup.keys("train")
     t_start = time.perf_counter()
     with _sigint_to_flag(handle_sigint, log) as interrupted:
@@ -171,6 +185,7 @@ def run(
                         "config": check_cfg,
                         "trials_min": int(trials.min()),
                         "wall_seconds": wall_before + time.perf_counter() - t_start,
+                        **({"start_check": start} if start is not None else {}),
                     },
                 )
             chunk += 1
@@ -192,6 +207,8 @@ def run(
         "params": params,
         "skeys": skeys[:n_real],
     }
+    if start is not None:
+        out["start_check"] = start
     if cfg["evaluation"]["episodes"] > 0:
         t0 = time.perf_counter()
         totals = run_final_evaluation(prog, carry["agent"], params, skeys, cfg)
@@ -201,11 +218,11 @@ def run(
     return out
 
 
-def _check(prog, carry, params, skeys, cfg: dict, index: int):
+def _check(prog, carry, params, skeys, cfg: dict, index: int, stream: str = "check"):
     """The periodic check (:func:`~experiments.avoidance.evaluation.run_check`) and early
     stopping: where ``criterion.early_stop`` is on, a seed that meets the criterion is frozen
     from now on (its trials go on, learning off). Returns the carry and the check's arrays."""
-    check = run_check(prog, carry["agent"], params, skeys, cfg, index)
+    check = run_check(prog, carry["agent"], params, skeys, cfg, index, stream)
     stop = np.broadcast_to(
         np.asarray(params["criterion"]["early_stop"]) > 0.5, check["meets"].shape
     )

@@ -103,15 +103,16 @@ def run_final_evaluation(prog, agents, params, skeys, cfg: dict) -> dict:
     return out
 
 
-def run_check(prog, agents, params, skeys, cfg: dict, index: int) -> dict:
+def run_check(prog, agents, params, skeys, cfg: dict, index: int, stream: str = "check") -> dict:
     """The periodic check number ``index`` (early stopping, ``criterion.early_stop``): the
     headline condition (mean action, test world) on ``evaluation.check_episodes`` episodes of
     ``run.eval_steps`` steps from fixed start poses. Per run (host arrays): pooled ``speed``,
-    ``collisions_per_100m`` and ``meets``, as :func:`metrics` pools them."""
+    ``collisions_per_100m`` and ``meets``, as :func:`metrics` pools them. ``stream``: the key
+    stream its episodes draw from ("start_check" for the check at trial 0)."""
     k = cfg["evaluation"]["check_episodes"]
     world, policy = CONDITIONS[HEADLINE]
     n = skeys.shape[0]
-    keys = streams.episode_keys(streams.stream(skeys, "check"), index, k)
+    keys = streams.episode_keys(streams.stream(skeys, stream), index, k)
     tot = prog.run_episodes(
         policy,
         agents,

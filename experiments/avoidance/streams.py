@@ -29,6 +29,8 @@ stream                  index  what draws from it
                                when the room changes, its reset from ``fold_in(…, 1)``
 ``baseline``            9      a baseline learner's own randomness (network init, env
                                resets, actions, minibatches: :mod:`experiments.baselines`)
+``start_check``         10     the check at trial 0 (``evaluation.check_at_start``), episode
+                               ``e``: episode ``(0, e)``
 ======================  =====  ==========================================================
 
 An **episode** key (:func:`episode_keys`) splits once more: its reset draws from
@@ -69,6 +71,7 @@ RUN_STREAMS = {
     "rooms": 7,
     "worlds": 8,
     "baseline": 9,
+    "start_check": 10,
 }
 SEEDS = {
     "pretrain": 0,

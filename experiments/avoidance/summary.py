@@ -110,11 +110,14 @@ def final_arrays(run: dict, cfg: dict, arrays: dict, dims: dict, summary: dict) 
     }
 
 
-def check_table(evals: list[dict], at: np.ndarray, keep: np.ndarray) -> dict[str, np.ndarray]:
+def check_table(
+    evals: list[dict], at: np.ndarray, keep: np.ndarray, start: dict | None = None
+) -> dict[str, np.ndarray]:
     """The periodic checks among ``evals`` per run (``at``, ``keep``: :func:`eval_table`):
     ``check_trials`` (-1 where the run had finished its trials before that check),
     ``check_speed``, ``check_collisions_per_100m`` and ``check_meets`` (NaN / False there),
-    each ``(run, check)``."""
+    each ``(run, check)``. ``start``: the check at trial 0 (``evaluation.check_at_start``), the
+    first column when given."""
     cols = [i for i, e in enumerate(evals) if "check" in e]
     n = at.shape[0]
     kept = keep[:, cols]
@@ -122,14 +125,20 @@ def check_table(evals: list[dict], at: np.ndarray, keep: np.ndarray) -> dict[str
     for k in ("speed", "collisions_per_100m", "meets"):
         x = np.array([evals[i]["check"][k] for i in cols]).T.reshape(n, len(cols))
         out[f"check_{k}"] = np.where(kept, x, pad_last_axis(x[:, :0], 1))
+    if start is not None:
+        first = {"check_trials": np.zeros((n, 1), np.int64)}
+        for k in ("speed", "collisions_per_100m", "meets"):
+            first[f"check_{k}"] = np.asarray(start[k]).reshape(n, 1)
+        out = {k: np.concatenate([first[k], v.astype(first[k].dtype)], 1) for k, v in out.items()}
     return out
 
 
-def _check_arrays(c, evals, at, keep, arrays: dict, dims: dict, summary: dict) -> None:
-    """The periodic checks (``evaluation.check_episodes``; dims ``seed, check``) and early
-    stopping: per seed the trial count at the first check that met the criterion, at the first
-    check from which every later one met it (a lasting policy), and whether it stopped early."""
-    arrays.update(check_table(evals, at, keep))
+def _check_arrays(c, evals, at, keep, arrays: dict, dims: dict, summary: dict, start=None) -> None:
+    """The periodic checks (``evaluation.check_episodes``; dims ``seed, check``; ``start``: the
+    check at trial 0 or None) and early stopping: per seed the trial count at the first check
+    that met the criterion, at the first check from which every later one met it (a lasting
+    policy), and whether it stopped early."""
+    arrays.update(check_table(evals, at, keep, start))
     n, n_checks = arrays["check_trials"].shape
     kept = arrays["check_trials"] >= 0  # -1 marks a check after the run had finished
     arrays["check"] = np.arange(n_checks)
@@ -189,7 +198,7 @@ def env_steps_done(steps: np.ndarray, at: np.ndarray) -> np.ndarray:
     return np.take_along_axis(before, at, axis=1)
 
 
-def training_cost(c, evals, at, arrays: dict, summary: dict) -> None:
+def training_cost(c, evals, at, arrays: dict, summary: dict, start: bool = False) -> None:
     """What training costs the runs, as a baseline's summary gives it
     (:mod:`experiments.baselines`): ``summary["training"]`` with the throughput with learning
     (env steps per second over the chunks after the first, which compiles: their training time
@@ -199,9 +208,10 @@ def training_cost(c, evals, at, arrays: dict, summary: dict) -> None:
     the bytes of one run's training state (agent, optimizer, traces, robot; without the trial
     records, counted apart as ``record_bytes_per_seed``); and ``seconds_to_first_check``, a list
     over the runs (the training time until the chunk of its first check that met the criterion;
-    None where none did). [decision] The times stay in the summary, out of the results arrays, so
-    that a resumed run's arrays are the uninterrupted run's bit for bit. Nothing for a run from
-    before its chunks were timed (no ``seconds`` in its evaluations)."""
+    None where none did; 0 for a run whose check at trial 0, ``start``, met it). [decision] The
+    times stay in the summary, out of the results arrays, so that a resumed run's arrays are
+    the uninterrupted run's bit for bit. Nothing for a run from before its chunks were timed (no
+    ``seconds`` in its evaluations)."""
     if not evals or any("seconds" not in e for e in evals):
         return
     n = int(np.asarray(c["trial"]).shape[0])
@@ -217,6 +227,8 @@ def training_cost(c, evals, at, arrays: dict, summary: dict) -> None:
     if "trials_to_first_check" in arrays:
         cols = [i for i, e in enumerate(evals) if "check" in e]
         elapsed = np.cumsum(seconds)[cols]
+        if start:  # the check at trial 0 comes before any chunk
+            elapsed = np.concatenate([[0.0], elapsed])
         summary["training"]["seconds_to_first_check"] = [
             float(elapsed[j]) if j >= 0 else None for j in first_true(arrays["check_meets"])
         ]
@@ -333,9 +345,10 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
         "final_eval_collisions_per_100m_median": final("eval_collisions_per_100m"),
         "wall_seconds": run["wall_seconds"],
     }
-    if any("check" in e for e in evals):
-        _check_arrays(c, evals, at, keep, arrays, dims, summary)
-    training_cost(c, evals, at, arrays, summary)
+    start = run.get("start_check")  # the check at trial 0 (evaluation.check_at_start)
+    if start is not None or any("check" in e for e in evals):
+        _check_arrays(c, evals, at, keep, arrays, dims, summary, start)
+    training_cost(c, evals, at, arrays, summary, start is not None)
     if "final" in run:
         final_arrays(run, cfg, arrays, dims, summary)
     crit = cfg["criterion"]

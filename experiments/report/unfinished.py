@@ -62,7 +62,7 @@ def interim(
         if n == 0:
             continue
         at, keep, _ = eval_table(m["evals"], n, trials)
-        tables.append(check_table(m["evals"], at, keep))
+        tables.append(check_table(m["evals"], at, keep, m.get("start_check")))
         done.append(at[:, -1])
         chunks.append(int(m["chunk"]))
     if not tables:

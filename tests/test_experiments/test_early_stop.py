@@ -147,3 +147,102 @@ def test_a_configuration_saved_before_a_key_existed_still_resumes(tmp_path):
     with pytest.raises(ConfigError, match="criterion.speed"):
         with claim(out, resume=True, overwrite=False, expect={"config": changed}):
             pass
+
+
+# ---- the check at trial 0 (evaluation.check_at_start) -----------------------------------------
+
+START = [*SMALL, "evaluation.check_every=1"]
+
+
+def _untimed(evals):  # a chunk's training time is a measurement, not a result
+    return [{k: v for k, v in e.items() if k != "seconds"} for e in evals]
+
+
+def test_the_check_at_trial_0_drives_the_untrained_controllers_and_changes_no_record(
+    tmp_path, tiny_config
+):
+    """With ``evaluation.check_at_start = 1`` (and no early stopping) the training records and
+    the periodic checks are those of the run without it, bit for bit, and the check at trial 0
+    is check 0 of the dataset: the checks' protocol on the controllers before learning, its
+    episodes drawn from the ``start_check`` stream, ``fold_in(fold_in(fold_in(run_key, 10), 0),
+    e)``. A run stopped after a chunk and resumed keeps it (from its checkpoint)."""
+    from experiments.avoidance import streams
+    from experiments.avoidance.evaluation import run_check
+    from experiments.report import interim
+
+    off = tiny_config(*START, seeds=3)
+    on = tiny_config(*START, "evaluation.check_at_start=1", seeds=3)
+    a = A.train(off, log=False)
+    b = A.train(on, tmp_path / "full", plots=False, log=False)
+    assert b.check.size == a.check.size + 1
+    np.testing.assert_array_equal(b.check_trials.values[:, 0], 0)
+    for k in a.data_vars:
+        if k.startswith("check_"):
+            np.testing.assert_array_equal(a[k].values, b[k].values[:, 1:], err_msg=k)
+        elif k not in ("trials_to_first_check", "trials_to_lasting_check"):
+            np.testing.assert_array_equal(a[k].values, b[k].values, err_msg=k)
+    # the controllers before learning, checked by hand on the start_check stream's keys
+    s = A.resolve(on)
+    agents = s.program.init(s.run_keys, s.params)["agent"]
+    want = run_check(s.program, agents, s.params, s.run_keys, on, 0, stream="start_check")
+    for k in ("speed", "collisions_per_100m", "meets"):
+        np.testing.assert_array_equal(b[f"check_{k}"].values[:, 0], np.asarray(want[k]))
+    ep = jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(s.run_keys[1], 10), 0), 5)
+    keys = streams.episode_keys(streams.stream(s.run_keys, "start_check"), 0, 8)
+    np.testing.assert_array_equal(np.asarray(keys[1, 5]), np.asarray(ep))
+    # resumed after one chunk: the same check at trial 0, the same run
+    out = tmp_path / "r"
+    with pytest.raises(A.Stop):
+        A.train(on, out, plots=False, log=False, stop_after_chunks=1)
+    # the interim report reads it from the checkpoint: check 0 at trial 0, then chunk 0's
+    (row,) = interim(out)
+    assert [c["trials_median"] for c in row["checks"]] == [
+        0.0,
+        float(np.median(b.eval_trials[:, 0])),
+    ]
+    resumed = A.train(on, out, resume=True, plots=False, log=False)
+    for k in b.data_vars:
+        np.testing.assert_array_equal(resumed[k].values, b[k].values, err_msg=k)
+
+
+def test_early_stop_at_trial_0_freezes_a_prior_that_already_meets_the_criterion(tiny_config):
+    """A criterion every controller meets, early stopping and the check at trial 0: every seed
+    stops before it learns anything. Its network never changes from the one it started with,
+    its first passing check is at trial 0, and the training collisions and env steps before
+    that check are 0."""
+    from experiments.report.tables import check_costs
+
+    cfg = tiny_config(
+        *START,
+        "evaluation.check_at_start=1",
+        "criterion.early_stop=1",
+        "criterion.speed=0",
+        "criterion.collisions_per_100m=1e6",
+        seeds=3,
+        trials=12,
+    )
+    ds, agents = A.train(cfg, log=False, return_agents=True)
+    assert ds.stopped_early.values.all()
+    np.testing.assert_array_equal(ds.trials_to_first_check.values, 0)
+    s = A.resolve(cfg)
+    start = s.program.init(s.run_keys, s.params)["agent"]
+    for x0, x1 in zip(jax.tree.leaves(start.net), jax.tree.leaves(agents.net)):
+        np.testing.assert_array_equal(np.asarray(x0)[:3], np.asarray(x1))
+    np.testing.assert_array_equal(ds.trials_done.values, 12)  # they drove on, frozen
+    steps, collisions, meets = check_costs(ds)
+    assert meets[:, 0].all()
+    np.testing.assert_array_equal(steps[:, 0], 0)
+    np.testing.assert_array_equal(collisions[:, 0], 0)
+    summary = json.loads(ds.attrs["summary"])
+    assert summary["training"]["seconds_to_first_check"] == [0.0, 0.0, 0.0]
+
+
+def test_the_check_at_trial_0_without_checks_is_one_clear_error(tmp_path, capsys):
+    with pytest.raises(ConfigError, match=r"evaluation.check_at_start = 1.*check_episodes"):
+        A.resolve_config(sets=["evaluation.check_at_start=1"])
+    with pytest.raises(ConfigError, match=r"evaluation.check_at_start.*\[0, 1\]"):
+        A.resolve_config(sets=["evaluation.check_at_start=2", "evaluation.check_episodes=4"])
+    out = tmp_path / "run"
+    code = cli.main(["--set", "evaluation.check_at_start=1", "--out", str(out), "--no-plots"])
+    assert code == 2 and "evaluation.check_episodes" in capsys.readouterr().err
+    assert not out.exists()

@@ -73,6 +73,7 @@ def other_streams(runs) -> dict[str, set]:
         np.stack([S.episode_keys(S.stream(runs, "trajectory"), i, 1) for i in range(2)])
     )
     fam["reeval"] = episode_family(S.episode_keys(S.stream(runs, "reeval"), 0, 4), 60)
+    fam["start_check"] = episode_family(S.episode_keys(S.stream(runs, "start_check"), 0, 8), 60)
     fam["rooms"] = episode_family(
         np.stack([S.episode_keys(S.stream(runs, "rooms"), m, 8) for m in range(8)]), 60
     )
