@@ -162,7 +162,8 @@ def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float
     reference's (Newcombe), each seed's share of rooms useful (quartiles), its median
     difference and Mann-Whitney p with Holm's correction over the table's rows (a summary
     without the per-seed shares, written before they were stored, gets dashes there), the
-    seed-room pairs useful, and the medians of collisions, speed and coverage."""
+    seed-room pairs useful, and the medians of collisions, speed and coverage. A record of
+    several least gaps needs ``"gap"`` in its spec: the level the row reads."""
     import numpy as np
 
     from dcsjax.stats import wilson_interval
@@ -172,8 +173,18 @@ def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float
 
     def level(spec):
         summary = json.loads((archive / spec["record"]).read_text())["summary"]
+        gaps = [r["min_gap"] for r in summary]
+        if "gap" in spec:
+            if spec["gap"] not in gaps:
+                raise ConfigError(
+                    f"{TABLES}: {spec['record']} has no least gap {spec['gap']} (it has {gaps})"
+                )
+            return summary[gaps.index(spec["gap"])]
         if len(summary) != 1:
-            raise ConfigError(f"{TABLES}: {spec['record']} holds {len(summary)} least gaps, not 1")
+            raise ConfigError(
+                f"{TABLES}: {spec['record']} holds {len(summary)} least gaps {gaps}: give the "
+                'row\'s "gap"'
+            )
         return summary[0]
 
     ref, levels = level(reference), [level(spec) for spec in rows]

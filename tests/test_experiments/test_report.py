@@ -680,3 +680,17 @@ def test_the_rooms_versus_table_compares_seed_shares_with_holm(tmp_path):
     dashes = [line.split(" | ").count("—") for line in (r0, rb)]
     assert dashes == [3, 3]  # the reference: no differences (it has quartiles); B: no shares
     assert r0.startswith("| uniform | 1.1 m | 32 × 50 |")
+    # a record of several least gaps: the row names its level, and without one it is refused
+    levels = json.loads((tmp_path / "a" / "validation.json").read_text())["summary"]
+    levels = [{**levels[0], "min_gap": 2.0, "seeds_useful_in_90pct_of_rooms": 1.0}, levels[0]]
+    (tmp_path / "a" / "levels.json").write_text(json.dumps({"summary": levels}))
+    spec["rows"] = [{"record": "a/validation.json", "label": "A"}]
+    alone = AR.render(tmp_path, spec).splitlines()[3]
+    spec["rows"] = [{"record": "a/levels.json", "label": "A", "gap": 1.1}]
+    assert AR.render(tmp_path, spec).splitlines()[3] == alone
+    spec["rows"] = [{"record": "a/levels.json", "label": "A"}]
+    with pytest.raises(AR.ConfigError, match=r"2 least gaps \[2.0, 1.1\]: give the row's \"gap\""):
+        AR.render(tmp_path, spec)
+    spec["rows"] = [{"record": "a/levels.json", "label": "A", "gap": 1.3}]
+    with pytest.raises(AR.ConfigError, match="no least gap 1.3"):
+        AR.render(tmp_path, spec)
