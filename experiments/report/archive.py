@@ -247,6 +247,17 @@ def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float
     return markdown_table(head, body)
 
 
+def _versus(archive: Path, record: str) -> str:
+    """The run-against-reference table of an archived ``report --versus`` JSON (its
+    ``versus`` rows: :func:`~experiments.report.formatting.versus_markdown`)."""
+    from experiments.report.formatting import versus_markdown
+
+    rows = json.loads((archive / record).read_text()).get("versus")
+    if not rows:
+        raise ConfigError(f"{TABLES}: {record} holds no versus rows (report ... --versus REF)")
+    return versus_markdown(rows)
+
+
 def _heldout(archive: Path, record: str) -> str:
     from experiments.report.formatting import heldout_markdown
 
@@ -309,12 +320,14 @@ def _useful_difference(u: dict, r: dict) -> str:
     return points_text(newcombe_interval(u["k"], u["n"], r["k"], r["n"]))
 
 
-def _versus_table(archive: Path, reference: dict, rows: list[dict]) -> str:
+def _versus_table(archive: Path, reference: dict, rows: list[dict], start: bool = False) -> str:
     """Archived runs against an archived reference, one row each (``rows``, ``reference``:
     ``{"record": NAME/report.json, "label": TEXT}``): root seed, seeds × budget, useful at
     the end with its Wilson interval and its difference from the reference's (Newcombe: the
     runs' seeds are independent samples), speed and collisions per 100 m, training collisions
-    over the run and until the first passing check. Each record holds one condition."""
+    over the run and until the first passing check. Each record holds one condition. With
+    ``start``: a column of the seeds useful at the check at trial 0
+    (``evaluation.check_at_start``; a dash for a run without one)."""
     from experiments.avoidance.summary import markdown_table
     from experiments.report.formatting import budget, pct
 
@@ -332,23 +345,28 @@ def _versus_table(archive: Path, reference: dict, rows: list[dict]) -> str:
         "speed m/s, collisions / 100 m (medians)",
         "training collisions: whole run; until the first passing check (medians)",
     ]
+    if start:
+        head.insert(3, "useful at the check at trial 0")
     body = []
     for spec in [reference, *rows]:
         row, seed = one(spec)
         u = row["useful_at_end"]
         diff = "—" if spec is reference else _useful_difference(u, ref["useful_at_end"])
         total, first = row["collisions_total"], row.get("collisions_to_first_check")
-        body.append(
-            [
-                spec["label"],
-                str(seed),
-                budget(row),
-                f"**{pct(u)}**",
-                diff,
-                f"{row['speed'][1]:.2f}, {row['collisions_per_100m'][1]:.1f}",
-                f"{total[1]:,.0f}; {'—' if first is None else f'{first[1]:,.0f}'}",
-            ]
-        )
+        cells = [
+            spec["label"],
+            str(seed),
+            budget(row),
+            f"**{pct(u)}**",
+            diff,
+            f"{row['speed'][1]:.2f}, {row['collisions_per_100m'][1]:.1f}",
+            f"{total[1]:,.0f}; {'—' if first is None else f'{first[1]:,.0f}'}",
+        ]
+        if start:
+            checks = row.get("checks") or [{}]
+            at0 = checks[0].get("trials_median") == 0
+            cells.insert(3, pct(checks[0]["useful"]) if at0 else "—")
+        body.append(cells)
     return markdown_table(head, body)
 
 
@@ -480,6 +498,7 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "rooms_versus": _rooms_versus,
     "heldout": _heldout,
     "heldout_versus": _heldout_versus,
+    "versus": _versus,
     "ledger": _ledger_table,
 }
 

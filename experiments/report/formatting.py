@@ -308,6 +308,37 @@ def heldout_versus_markdown(rows: list[dict]) -> str:
     )
 
 
+def versus_markdown(rows: list[dict]) -> str:
+    """The runs against their reference (``report --versus``,
+    :func:`experiments.report.tables.versus`): the differences of the learned and useful
+    fractions (Newcombe), the median difference of the training collisions over the run with
+    its bootstrap interval, P(fewer), and the Mann-Whitney p of those collisions with Holm's
+    correction over the rows."""
+    lines = []
+    for v in rows:
+        lines.append(
+            [
+                f"{name(v['a'])} vs {name(v['reference'])}",
+                points_text(v["learned_difference"]),
+                points_text(v["useful_difference"]),
+                _interval(v["collisions_total_median_difference"], "{:+.0f}"),
+                _interval(v["p_fewer_collisions_total"]),
+                p_text(v),
+            ]
+        )
+    return markdown_table(
+        [
+            "condition vs reference",
+            "learned at end: difference (95 % Newcombe)",
+            "useful at end: difference",
+            "training collisions: median difference",
+            "P(fewer training collisions)",
+            "Mann-Whitney p (Holm)",
+        ],
+        lines,
+    )
+
+
 def markdown(
     rows: list[dict],
     effects: list[dict],
@@ -412,29 +443,7 @@ def markdown(
         text += "\n\n*Periodic checks* (mean action, test world, the seeds still training):\n\n"
         text += table
     if versus_rows:
-        lines = []
-        for v in versus_rows:
-            lines.append(
-                [
-                    f"{name(v['a'])} vs {name(v['reference'])}",
-                    points_text(v["learned_difference"]),
-                    points_text(v["useful_difference"]),
-                    _interval(v["collisions_total_median_difference"], "{:+.0f}"),
-                    _interval(v["p_fewer_collisions_total"]),
-                    p_text(v),
-                ]
-            )
-        text += "\n\n" + markdown_table(
-            [
-                "condition vs reference",
-                "learned at end: difference (95 % Newcombe)",
-                "useful at end: difference",
-                "training collisions: median difference",
-                "P(fewer training collisions)",
-                "Mann-Whitney p (Holm)",
-            ],
-            lines,
-        )
+        text += "\n\n" + versus_markdown(versus_rows)
     if effects:
         lines = []
         for e in effects:

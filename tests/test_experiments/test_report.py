@@ -694,3 +694,69 @@ def test_the_rooms_versus_table_compares_seed_shares_with_holm(tmp_path):
     spec["rows"] = [{"record": "a/levels.json", "label": "A", "gap": 1.3}]
     with pytest.raises(AR.ConfigError, match="no least gap 1.3"):
         AR.render(tmp_path, spec)
+
+
+def test_the_versus_table_shows_the_check_at_trial_0_and_the_versus_renderer(tmp_path):
+    """versus_table with ``start``: a column of the seeds useful at the check at trial 0
+    (``evaluation.check_at_start``), a dash for a run whose first check came later; the
+    ``versus`` renderer gives a ``report --versus`` record's table, Holm's p included, and
+    refuses a record without versus rows."""
+    import json
+
+    from experiments.report import archive as AR
+
+    def record(name, k_end, check0):
+        row = {
+            "run": name,
+            "seeds": 128,
+            "trials": 10000,
+            "useful_at_end": {"k": k_end, "n": 128, "fraction": k_end / 128, "wilson95": [0, 1]},
+            "speed": [0.3, 0.4, 0.5],
+            "collisions_per_100m": [1.0, 2.5, 3.0],
+            "collisions_total": [900.0, 1000.0, 1100.0],
+            "collisions_to_first_check": [0.0, 0.0, 10.0],
+            "checks": [check0],
+        }
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "report.json").write_text(json.dumps({"conditions": [row]}))
+        (tmp_path / name / "config.json").write_text(
+            json.dumps({"config": {"run": {"root_seed": 2}}})
+        )
+
+    def useful(k, trials):
+        f = {"k": k, "n": 128, "fraction": k / 128, "wilson95": [k / 128 - 0.01, k / 128]}
+        return {"check": 0, "trials_median": trials, "useful": f}
+
+    record("scratch", 124, useful(0, 0.0))
+    record("rules", 110, useful(128, 0.0))
+    record("old", 120, useful(40, 670.0))
+    spec = {
+        "render": "versus_table",
+        "reference": {"record": "scratch/report.json", "label": "scratch"},
+        "rows": [{"record": f"{n}/report.json", "label": n} for n in ("rules", "old")],
+        "start": True,
+    }
+    head, _, ref, rules, old = AR.render(tmp_path, spec).splitlines()
+    assert head.split(" | ")[3] == "useful at the check at trial 0"
+    assert ref.split(" | ")[3] == RM.pct(useful(0, 0.0)["useful"]) == "0 % [-1, 0]"
+    assert rules.split(" | ")[3] == "100 % [99, 100]" and old.split(" | ")[3] == "—"
+    del spec["start"]
+    assert "trial 0" not in AR.render(tmp_path, spec)
+    # the versus renderer
+    label = {"run": "rules", "sonar": "realistic", "progress": 20, "init": "rules"}
+    vs = {
+        "a": label,
+        "reference": {**label, "run": "scratch", "init": "eq16"},
+        "learned_difference": [-0.1, -0.2, 0.0],
+        "useful_difference": [-0.11, -0.2, -0.02],
+        "collisions_total_median_difference": [-74.0, -174.0, 12.0],
+        "p_fewer_collisions_total": [0.57, 0.5, 0.64],
+        "mann_whitney_p": 0.038,
+        "mann_whitney_p_holm": 0.076,
+    }
+    (tmp_path / "vs.json").write_text(json.dumps({"versus": [vs]}))
+    line = AR.render(tmp_path, {"render": "versus", "record": "vs.json"}).splitlines()[2]
+    assert "| -11 points [-20, -2] | -74 [-174, +12] | 0.57 [0.50, 0.64] | 0.038 (0.076) |" in line
+    (tmp_path / "none.json").write_text(json.dumps({"versus": []}))
+    with pytest.raises(AR.ConfigError, match="none.json holds no versus rows"):
+        AR.render(tmp_path, {"render": "versus", "record": "none.json"})
