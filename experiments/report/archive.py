@@ -581,6 +581,22 @@ def check(root: Path, write: bool = False) -> list[str]:
     return differ
 
 
+def _difficulty(root: Path, out: Path | None, specs: list[str]) -> Path:
+    """``--difficulty``: the rooms summaries of ``specs`` (``RECORD=LABEL``, records relative
+    to the archive) drawn by :func:`experiments.report.drawing.write_difficulty`."""
+    from experiments.report.drawing import write_difficulty
+
+    if out is None or not specs:
+        raise ConfigError("--difficulty FILE needs RECORD=LABEL arguments, and they need it")
+    curves = []
+    for spec in specs:
+        record, sep, label = spec.partition("=")
+        if not sep or not label:
+            raise ConfigError(f"{spec!r}: give RECORD=LABEL, e.g. NAME/heldout.json='a label'")
+        curves.append((label, json.loads((Path(root) / "results" / record).read_text())["summary"]))
+    return write_difficulty(curves, out)
+
+
 def main(argv=None) -> int:
     import argparse
 
@@ -591,8 +607,19 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--root", type=Path, default=Path("."), help="the repository root")
     ap.add_argument("--write", action="store_true", help="rewrite the blocks that differ")
+    ap.add_argument(
+        "--difficulty",
+        type=Path,
+        metavar="FILE",
+        help="instead: draw the difficulty curves of the archived rooms summaries given as "
+        "RECORD=LABEL (e.g. prior2-scratch/heldout.json='from scratch') into FILE",
+    )
+    ap.add_argument("curves", nargs="*", metavar="RECORD=LABEL", help="with --difficulty")
     args = ap.parse_args(argv)
     try:
+        if args.difficulty is not None or args.curves:
+            print(f"difficulty curves: {_difficulty(args.root, args.difficulty, args.curves)}")
+            return 0
         differ = check(args.root, write=args.write)
     except (ConfigError, OSError, KeyError, json.JSONDecodeError) as e:
         print(f"error: {e}", file=sys.stderr)

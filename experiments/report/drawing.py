@@ -1,6 +1,8 @@
 """The report's figures: the threshold profiles of its conditions
-(``python -m experiments.report … --profiles FILE``, drawn with :func:`dcsjax.plots.profile`)
-and their learning curves against env steps (``--curves FILE``, :func:`dcsjax.plots.band`)."""
+(``python -m experiments.report … --profiles FILE``, drawn with :func:`dcsjax.plots.profile`),
+their learning curves against env steps (``--curves FILE``, :func:`dcsjax.plots.band`), and
+the difficulty curves of archived rooms summaries (``python -m experiments.report.archive
+--difficulty FILE RECORD=LABEL …``, :func:`write_difficulty`)."""
 
 from __future__ import annotations
 
@@ -71,6 +73,61 @@ def write_curves(rows: list[dict], path: Path) -> Path:
     axes[0].set_ylim(-0.02, 1.02)
     axes[0].set_title("the periodic check (mean action, test world; 95 % Wilson band)")
     axes[1].set_title("what learning costs in collisions")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def difficulty_curve(summary: list[dict], share: float = 0.9) -> dict:
+    """A rooms summary's levels (``experiments.avoidance.rooms`` ``--json``'s ``summary``) as
+    a curve against the least gap: the fraction of seeds useful in at least ``share`` of a
+    level's rooms and its 95 % Wilson interval, in :func:`dcsjax.plots.band`'s keys, the
+    levels in the order of their gaps."""
+    import numpy as np
+
+    from dcsjax.stats import wilson_interval
+
+    key = f"seeds_useful_in_{round(100 * share)}pct_of_rooms"
+    rows = sorted(summary, key=lambda r: r["min_gap"])
+    ks = [round(r[key] * r["seeds"]) for r in rows]
+    bands = [wilson_interval(k, r["seeds"]) for k, r in zip(ks, rows)]
+    return {
+        "grid": np.array([r["min_gap"] for r in rows], np.float64),
+        "mid": np.array([k / r["seeds"] for k, r in zip(ks, rows)]),
+        "low": np.array([b[0] for b in bands]),
+        "high": np.array([b[1] for b in bands]),
+    }
+
+
+def write_difficulty(curves: list[tuple[str, list[dict]]], path: Path, share: float = 0.9) -> Path:
+    """The difficulty curves of rooms summaries, one line and Wilson band per ``(label,
+    summary)``: the fraction of seeds useful in at least ``share`` of the rooms against the
+    least gap, with the robot's turning circle (1.06 m) and the goal (90 % of the seeds)
+    marked. Returns ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dcsjax import plots
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), layout="constrained")
+    for label, summary in curves:
+        plots.band(
+            difficulty_curve(summary, share),
+            label=label,
+            xlabel="least gap between obstacles (m)",
+            ylabel=f"seeds useful in ≥ {100 * share:.0f} % of the rooms",
+            ax=ax,
+        )
+        ax.lines[-1].set_marker("o")
+    ax.axvline(1.06, color="0.5", ls=":", lw=1, label="the robot turns on the spot: 1.06 m")
+    ax.axhline(0.9, color="0.5", ls="--", lw=1, label="the goal: 90 % of the seeds")
+    ax.legend(fontsize=8)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title("held-out rooms: the difficulty curve (95 % Wilson band)", fontsize=10)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

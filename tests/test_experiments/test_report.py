@@ -760,3 +760,31 @@ def test_the_versus_table_shows_the_check_at_trial_0_and_the_versus_renderer(tmp
     (tmp_path / "none.json").write_text(json.dumps({"versus": []}))
     with pytest.raises(AR.ConfigError, match="none.json holds no versus rows"):
         AR.render(tmp_path, {"render": "versus", "record": "none.json"})
+
+
+def test_the_difficulty_curve_is_the_seeds_useful_per_level_with_wilson_bands(tmp_path, capsys):
+    """difficulty_curve: a rooms summary's levels sorted by their least gap, the fraction of
+    seeds useful in >= 90 % of the rooms with its Wilson interval; the archive command draws
+    the curves of RECORD=LABEL arguments and refuses a malformed one with exit code 2."""
+    import json
+
+    from dcsjax.stats import wilson_interval
+    from experiments.report import archive as AR
+    from experiments.report.drawing import difficulty_curve
+
+    def level(gap, k):
+        return {"min_gap": gap, "seeds": 128, "seeds_useful_in_90pct_of_rooms": k / 128}
+
+    summary = [level(2.0, 122), level(1.1, 7), level(1.5, 101)]
+    c = difficulty_curve(summary)
+    np.testing.assert_array_equal(c["grid"], [1.1, 1.5, 2.0])
+    np.testing.assert_allclose(c["mid"], [7 / 128, 101 / 128, 122 / 128])
+    np.testing.assert_allclose(c["low"][1], wilson_interval(101, 128)[0])
+    np.testing.assert_allclose(c["high"][2], wilson_interval(122, 128)[1])
+    (tmp_path / "results" / "a").mkdir(parents=True)
+    (tmp_path / "results" / "a" / "h.json").write_text(json.dumps({"summary": summary}))
+    out = tmp_path / "curve.png"
+    argv = ["--root", str(tmp_path), "--difficulty", str(out)]
+    assert AR.main([*argv, "a/h.json=from scratch"]) == 0 and out.stat().st_size > 10_000
+    assert AR.main([*argv, "a/h.json"]) == 2
+    assert "give RECORD=LABEL" in capsys.readouterr().err
