@@ -583,7 +583,8 @@ def check(root: Path, write: bool = False) -> list[str]:
 
 def _difficulty(root: Path, out: Path | None, specs: list[str]) -> Path:
     """``--difficulty``: the rooms summaries of ``specs`` (``RECORD=LABEL``, records relative
-    to the archive) drawn by :func:`experiments.report.drawing.write_difficulty`."""
+    to the archive: a rooms ``--json`` summary, or a report whose ``heldout`` rows are one
+    run's levels) drawn by :func:`experiments.report.drawing.write_difficulty`."""
     from experiments.report.drawing import write_difficulty
 
     if out is None or not specs:
@@ -593,7 +594,10 @@ def _difficulty(root: Path, out: Path | None, specs: list[str]) -> Path:
         record, sep, label = spec.partition("=")
         if not sep or not label:
             raise ConfigError(f"{spec!r}: give RECORD=LABEL, e.g. NAME/heldout.json='a label'")
-        curves.append((label, json.loads((Path(root) / "results" / record).read_text())["summary"]))
+        rec = json.loads((Path(root) / "results" / record).read_text())
+        if "summary" not in rec and not rec.get("heldout"):
+            raise ConfigError(f"{record}: neither a rooms summary nor a report with held-out rows")
+        curves.append((label, rec["summary"] if "summary" in rec else rec["heldout"]))
     return write_difficulty(curves, out)
 
 

@@ -81,21 +81,24 @@ def write_curves(rows: list[dict], path: Path) -> Path:
 
 
 def difficulty_curve(summary: list[dict], share: float = 0.9) -> dict:
-    """A rooms summary's levels (``experiments.avoidance.rooms`` ``--json``'s ``summary``) as
-    a curve against the least gap: the fraction of seeds useful in at least ``share`` of a
-    level's rooms and its 95 % Wilson interval, in :func:`dcsjax.plots.band`'s keys, the
-    levels in the order of their gaps."""
+    """A rooms summary's levels (``experiments.avoidance.rooms`` ``--json``'s ``summary``, or
+    a report's ``heldout`` rows at that ``share``) as a curve against the least gap: the
+    fraction of seeds useful in at least ``share`` of a level's rooms and its 95 % Wilson
+    interval, in :func:`dcsjax.plots.band`'s keys, the levels in the order of their gaps."""
     import numpy as np
 
     from dcsjax.stats import wilson_interval
 
     key = f"seeds_useful_in_{round(100 * share)}pct_of_rooms"
     rows = sorted(summary, key=lambda r: r["min_gap"])
-    ks = [round(r[key] * r["seeds"]) for r in rows]
-    bands = [wilson_interval(k, r["seeds"]) for k, r in zip(ks, rows)]
+    ns = [r["seeds"] if key in r else r["seeds_useful_in_share"]["n"] for r in rows]
+    ks = [
+        round(r[key] * n) if key in r else r["seeds_useful_in_share"]["k"] for r, n in zip(rows, ns)
+    ]
+    bands = [wilson_interval(k, n) for k, n in zip(ks, ns)]
     return {
         "grid": np.array([r["min_gap"] for r in rows], np.float64),
-        "mid": np.array([k / r["seeds"] for k, r in zip(ks, rows)]),
+        "mid": np.array([k / n for k, n in zip(ks, ns)]),
         "low": np.array([b[0] for b in bands]),
         "high": np.array([b[1] for b in bands]),
     }

@@ -781,6 +781,13 @@ def test_the_difficulty_curve_is_the_seeds_useful_per_level_with_wilson_bands(tm
     np.testing.assert_allclose(c["mid"], [7 / 128, 101 / 128, 122 / 128])
     np.testing.assert_allclose(c["low"][1], wilson_interval(101, 128)[0])
     np.testing.assert_allclose(c["high"][2], wilson_interval(122, 128)[1])
+    # a report's held-out rows give the same curve
+    rows = [
+        {"min_gap": r["min_gap"], "seeds_useful_in_share": {"k": k, "n": 128}}
+        for r, k in zip(summary, (122, 7, 101))
+    ]
+    for k in ("grid", "mid", "low", "high"):
+        np.testing.assert_allclose(difficulty_curve(rows)[k], c[k])
     (tmp_path / "results" / "a").mkdir(parents=True)
     (tmp_path / "results" / "a" / "h.json").write_text(json.dumps({"summary": summary}))
     out = tmp_path / "curve.png"
