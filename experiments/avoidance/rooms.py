@@ -415,6 +415,17 @@ def main(argv=None, *, prog: str = "python -m experiments.avoidance.rooms", eval
                 f"{a.run} is a baseline run: evaluate it with "
                 "python -m experiments.baselines.heldout"
             )
+        store = (Path(a.run) / HELDOUT_NAME).resolve()
+        if a.json and Path(a.json).resolve() in (
+            store.with_suffix(".json"),
+            store.with_suffix(".npz"),
+        ):
+            # the run's stored rooms (--save) live there: a summary must not replace them
+            raise ConfigError(
+                f"--json {a.json} is the run's stored rooms dataset ({HELDOUT_NAME}.npz/.json, "
+                "--save): write the summary elsewhere, e.g. --json "
+                f"{Path(a.run) / 'heldout-summary.json'}"
+            )
         if a.cpu_devices is not None:
             from experiments.avoidance.cli import use_cpu_devices
 

@@ -236,3 +236,10 @@ def test_an_error_of_the_rooms_command_is_one_line_on_stderr(tmp_path, capsys):
     assert main([str(tmp_path), "--validation", "train-v1", "--save"]) == 2
     out = capsys.readouterr()
     assert out.err.startswith("error: --save stores held-out rooms") and out.err.count("\n") == 1
+    # a summary written over the run's stored rooms dataset would break it (and the report)
+    for name in ("heldout.json", "heldout.npz"):
+        (tmp_path / "heldout.json").write_text("{}")
+        assert main([str(tmp_path), "--json", str(tmp_path / name)]) == 2
+        out = capsys.readouterr()
+        assert out.err.startswith(f"error: --json {tmp_path / name} is the run's stored rooms")
+        assert (tmp_path / "heldout.json").read_text() == "{}"  # untouched
