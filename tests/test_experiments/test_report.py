@@ -571,6 +571,24 @@ def test_the_costs_table_puts_learners_side_by_side_at_the_benchmarks_rate(tmp_p
         AR.render(tmp_path, spec)
 
 
+def _archived_run(archive, name: str, config: dict, **fields) -> None:
+    """An archived run ``archive/name``: a report.json of one condition (128 seeds × 10,000
+    trials, speed and collision quartiles, and ``fields``) and a config.json of ``config``."""
+    import json
+
+    row = {
+        "run": name,
+        "seeds": 128,
+        "trials": 10000,
+        "speed": [0.3, 0.4, 0.5],
+        "collisions_per_100m": [1.0, 2.5, 3.0],
+        **fields,
+    }
+    (archive / name).mkdir()
+    (archive / name / "report.json").write_text(json.dumps({"conditions": [row]}))
+    (archive / name / "config.json").write_text(json.dumps({"config": config}))
+
+
 def test_the_capacity_table_prices_each_capacity_by_the_benchmark(tmp_path):
     """capacity_table: each capacity's row beside the reference's, the difference of the useful
     fractions with Newcombe's interval, and the benchmark's ns per agent-step as a ratio to the
@@ -582,19 +600,13 @@ def test_the_capacity_table_prices_each_capacity_by_the_benchmark(tmp_path):
     from experiments.report import archive as AR
 
     def record(name, n_max, k, units):
-        row = {
-            "run": name,
-            "seeds": 128,
-            "trials": 10000,
-            "useful_at_end": {"k": k, "n": 128, "fraction": k / 128, "wilson95": [0.1, 0.9]},
-            "speed": [0.3, 0.4, 0.5],
-            "collisions_per_100m": [1.0, 2.5, 3.0],
-            "units": [units, units, units],
-        }
-        (tmp_path / name).mkdir()
-        (tmp_path / name / "report.json").write_text(json.dumps({"conditions": [row]}))
-        config = {"run": {"root_seed": 3}, "controller": {"n_max": n_max}}
-        (tmp_path / name / "config.json").write_text(json.dumps({"config": config}))
+        _archived_run(
+            tmp_path,
+            name,
+            {"run": {"root_seed": 3}, "controller": {"n_max": n_max}},
+            useful_at_end={"k": k, "n": 128, "fraction": k / 128, "wilson95": [0.1, 0.9]},
+            units=[units, units, units],
+        )
 
     record("ref", 100, 124, 100.0)
     record("small", 25, 31, 25.0)
@@ -706,21 +718,14 @@ def test_the_versus_table_shows_the_check_at_trial_0_and_the_versus_renderer(tmp
     from experiments.report import archive as AR
 
     def record(name, k_end, check0):
-        row = {
-            "run": name,
-            "seeds": 128,
-            "trials": 10000,
-            "useful_at_end": {"k": k_end, "n": 128, "fraction": k_end / 128, "wilson95": [0, 1]},
-            "speed": [0.3, 0.4, 0.5],
-            "collisions_per_100m": [1.0, 2.5, 3.0],
-            "collisions_total": [900.0, 1000.0, 1100.0],
-            "collisions_to_first_check": [0.0, 0.0, 10.0],
-            "checks": [check0],
-        }
-        (tmp_path / name).mkdir()
-        (tmp_path / name / "report.json").write_text(json.dumps({"conditions": [row]}))
-        (tmp_path / name / "config.json").write_text(
-            json.dumps({"config": {"run": {"root_seed": 2}}})
+        _archived_run(
+            tmp_path,
+            name,
+            {"run": {"root_seed": 2}},
+            useful_at_end={"k": k_end, "n": 128, "fraction": k_end / 128, "wilson95": [0, 1]},
+            collisions_total=[900.0, 1000.0, 1100.0],
+            collisions_to_first_check=[0.0, 0.0, 10.0],
+            checks=[check0],
         )
 
     def useful(k, trials):
