@@ -377,7 +377,8 @@ def _costs_table(archive: Path, reference: dict, rows: list[dict], bench: str) -
     collisions, the seeds that passed a periodic check, the env steps and training collisions
     until the first passing one and the collisions over the run (medians), the throughput with
     learning, parameters and state per seed from the benchmark, and the training time until the
-    first passing check at that throughput. [decision] That time is the env steps until the
+    first passing check at that throughput (dashes for a row with ``"benchmarked": false``,
+    whose settings the benchmark did not time). [decision] That time is the env steps until the
     check over the benchmark's env steps per second, one after the other on one machine at one
     seed count, for every learner alike: a run's own clock also holds its checks and whatever
     shared the machine."""
@@ -405,7 +406,9 @@ def _costs_table(archive: Path, reference: dict, rows: list[dict], bench: str) -
         row = _condition(archive, spec)
         u = row["useful_at_end"]
         diff = "—" if spec is reference else _useful_difference(u, ref["useful_at_end"])
-        m = measured.get(row["learner"])
+        # a row whose settings the benchmark did not time ("benchmarked": false, e.g. another
+        # number of envs) gets no throughput, time or size
+        m = measured.get(row["learner"]) if spec.get("benchmarked", True) else None
         steps = row.get("env_steps_to_first_check")
         first, total = row.get("collisions_to_first_check"), row["collisions_total"]
         per_seed = m and m["env_steps_per_second_median"] / bench_seeds  # one seed's rate

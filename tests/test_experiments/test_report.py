@@ -565,6 +565,11 @@ def test_the_costs_table_puts_learners_side_by_side_at_the_benchmarks_rate(tmp_p
     assert "| 200,000 | 400; 1,000 | 320,000 | 20 s | 1,900; 50 kB |" in dcs_line
     assert f"| {diff} |" in ppo_line and "| 30 of 32 |" in ppo_line
     assert "| 400,000 | —; 1,000 | 64,000 | 200 s | 9,669; 124 kB |" in ppo_line
+    # a row of settings the benchmark did not time: no throughput, time or size
+    spec["rows"][0]["benchmarked"] = False
+    other = AR.render(tmp_path, spec).splitlines()[3]
+    assert other.endswith("| 400,000 | —; 1,000 | — | — | — |") and f"| {diff} |" in other
+    del spec["rows"][0]["benchmarked"]
     spec["rows"][0]["record"] = "dcs/report.json"
     spec["rows"][0]["run"] = "nope"
     with pytest.raises(AR.ConfigError, match=r"holds the conditions \['dcs'\]: name one"):
