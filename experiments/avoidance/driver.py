@@ -123,8 +123,7 @@ def run(
     else:
         carry, evals, chunk0, wall_before, start = prog.init(skeys, params), [], 0, 0.0, None
         if st.check_episodes and cfg["evaluation"]["check_at_start"]:
-            carry, start = _check(prog, carry, params, skeys, cfg, 0, stream="start_check")
-            start = {k: np.asarray(v)[:n_real].tolist() for k, v in start.items()}
+            carry, start = _check(prog, carry, params, skeys, cfg, 0, n_real, "start_check")
             log(
                 f"{prefix}check at trial 0, before learning: met the criterion "
                 f"{int(np.sum(start['meets']))} of {n_real}"
@@ -156,8 +155,7 @@ def run(
                 ev.update({k: np.asarray(v)[:n_real].tolist() for k, v in e.items()})
             every = cfg["evaluation"]["check_every"]
             if st.check_episodes and (chunk + 1) % every == 0:
-                carry, ev["check"] = _check(prog, carry, params, skeys, cfg, chunk // every)
-                ev["check"] = {k: np.asarray(v)[:n_real].tolist() for k, v in ev["check"].items()}
+                carry, ev["check"] = _check(prog, carry, params, skeys, cfg, chunk // every, n_real)
             evals.append(ev)
             dt = time.perf_counter() - t0
             div = np.asarray(carry["agent"].diverged)[:n_real]
@@ -218,10 +216,11 @@ def run(
     return out
 
 
-def _check(prog, carry, params, skeys, cfg: dict, index: int, stream: str = "check"):
+def _check(prog, carry, params, skeys, cfg: dict, index: int, n_real: int, stream="check"):
     """The periodic check (:func:`~experiments.avoidance.evaluation.run_check`) and early
     stopping: where ``criterion.early_stop`` is on, a seed that meets the criterion is frozen
-    from now on (its trials go on, learning off). Returns the carry and the check's arrays."""
+    from now on (its trials go on, learning off). Returns the carry and the check's values of
+    the ``n_real`` real runs (host lists, as the evaluations and the checkpoint hold them)."""
     check = run_check(prog, carry["agent"], params, skeys, cfg, index, stream)
     stop = np.broadcast_to(
         np.asarray(params["criterion"]["early_stop"]) > 0.5, check["meets"].shape
@@ -233,7 +232,7 @@ def _check(prog, carry, params, skeys, cfg: dict, index: int, stream: str = "che
         # [decision] on one device the flag stays uncommitted like the rest of the carry: a
         # committed argument is another jit cache entry, so the chunk would compile again
         carry = {**carry, "frozen": frozen}
-    return carry, check
+    return carry, {k: np.asarray(v)[:n_real].tolist() for k, v in check.items()}
 
 
 def _bar(frac: float, width: int = 20) -> str:

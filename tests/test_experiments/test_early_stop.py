@@ -154,10 +154,6 @@ def test_a_configuration_saved_before_a_key_existed_still_resumes(tmp_path):
 START = [*SMALL, "evaluation.check_every=1"]
 
 
-def _untimed(evals):  # a chunk's training time is a measurement, not a result
-    return [{k: v for k, v in e.items() if k != "seconds"} for e in evals]
-
-
 def test_the_check_at_trial_0_drives_the_untrained_controllers_and_changes_no_record(
     tmp_path, tiny_config
 ):
