@@ -14,12 +14,15 @@ value: a new rules file or pre-training changes values only, never the compiled 
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 import sim
 from dcsjax.network import DCSParams
 from dcsjax.reinforce import ReinforceDCS, ReinforceParams
 from dcsjax.validation import ConfigError
+from experiments.avoidance import streams
 from experiments.avoidance.rules import RuleBase, load_rules
 from sim.culling import CullSlotsError
 
@@ -177,23 +180,36 @@ def initial_network(cfg: dict, sim_train, agent_params, rules: RuleBase | None =
     from experiments.avoidance.pretrain import pretrained_network
 
     env = sim.LabmateEnv(sc)
-    return pretrained_network(
-        ctl,
-        env,
-        sim_train,
-        agent_params.dcs,
-        c["sigma_v0"],
-        c["sigma_w0"],
-        n_samples=c["pretrain_samples"],
-        n_units=c["pretrain_units"],
-    )
+    nets = [
+        pretrained_network(
+            ctl,
+            env,
+            sim_train,
+            agent_params.dcs,
+            c["sigma_v0"],
+            c["sigma_w0"],
+            n_samples=c["pretrain_samples"],
+            n_units=c["pretrain_units"],
+            seed=streams.SEEDS["pretrain"] + j,
+        )
+        for j in range(c["pretrain_networks"])
+    ]
+    # several networks: stacked on a leading axis, each run picks its own (initial_agent)
+    return nets[0] if len(nets) == 1 else jax.tree.map(lambda *x: np.stack(x), *nets)
 
 
-def initial_agent(ctl: ReinforceDCS, params):
+def initial_agent(ctl: ReinforceDCS, params, run_key=None):
     """The controller at the start of a run: eq. 16's single rule at the free-space (time-out)
     reading of the training world (:meth:`ReinforceDCS.prior`), or the network that
-    ``params["prior"]["net"]`` holds (``controller.init`` = ``"rules"`` or ``"pretrained"``)."""
+    ``params["prior"]["net"]`` holds (``controller.init`` = ``"rules"`` or ``"pretrained"``).
+    With several pre-trained networks (``controller.pretrain_networks`` > 1, a leading axis on
+    every leaf) the run's ``prior`` stream picks one (:func:`streams.prior_index` of
+    ``run_key``)."""
     pr = params["prior"]
     if "net" in pr:  # the pytree's structure is static: one branch is traced
-        return ctl.init(state=pr["net"])
+        net_ = pr["net"]
+        if net_.centers.ndim == 3:  # [N, n_max, obs_dim]: several networks
+            j = streams.prior_index(run_key, net_.centers.shape[0])
+            net_ = jax.tree.map(lambda x: x[j], net_)
+        return ctl.init(state=net_)
     return ctl.prior(params["sim_train"].x_max, pr["v0"], pr["sigma_v0"], pr["sigma_w0"])

@@ -216,6 +216,19 @@ _KEYS: list[Key] = [
         help="controller.init = pretrained: units the fit may grow (<= n_max; the rest are "
         "left for REINFORCE's insertions)",
     ),
+    # [decision] one pre-trained network by default (every seed starts from the same one, as
+    # before this key); with N > 1 each run draws its network from its own "prior" stream, so
+    # "before learning" is measured over N networks, not one
+    Key(
+        "controller",
+        "pretrain_networks",
+        1,
+        True,
+        "int",
+        (1, 1024),
+        help="controller.init = pretrained: distinct pre-trained networks (demonstration seeds "
+        "0 ... N-1); each run starts from one, drawn from its 'prior' key stream",
+    ),
     Key(
         "sim",
         "sonar",
@@ -592,6 +605,12 @@ def _check_init(c: dict) -> None:
             f"controller.rules = {rules!r} is only read with controller.init = 'rules', not "
             f"{init!r}: set controller.init = 'rules' (--rules FILE does both) or "
             "controller.rules = null"
+        )
+    if init != "pretrained" and c["pretrain_networks"] != 1:
+        raise ConfigError(
+            f"controller.pretrain_networks = {c['pretrain_networks']} is only read with "
+            f"controller.init = 'pretrained', not {init!r}: set controller.init = 'pretrained' "
+            "or controller.pretrain_networks = 1"
         )
     if init == "pretrained" and c["pretrain_units"] > c["n_max"]:
         raise ConfigError(

@@ -177,7 +177,7 @@ def controller_network(ctl: ReinforceDCS, fitted: DCSState, sigma_v0, sigma_w0) 
 
 
 _CACHE: dict = {}
-CACHE_SIZE = 4  # [decision] a few fitted networks per process (each ~50 kB)
+CACHE_SIZE = 64  # [decision] the fitted networks of a run with several (each ~50 kB), per process
 
 
 def pretrained_network(

@@ -182,7 +182,7 @@ class Program:
 
         def one(key, p):
             k = jax.random.fold_in(key, streams.RUN_STREAMS["init"])
-            agent = initial_agent(self.ctl, p)
+            agent = initial_agent(self.ctl, p, key)
             p_sim = p["sim_train"]
             if self.st.train_rooms:  # the first segment's room (the worlds stream)
                 kw = jax.random.fold_in(key, streams.RUN_STREAMS["worlds"])

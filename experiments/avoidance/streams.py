@@ -31,6 +31,9 @@ stream                  index  what draws from it
                                resets, actions, minibatches: :mod:`experiments.baselines`)
 ``start_check``         10     the check at trial 0 (``evaluation.check_at_start``), episode
                                ``e``: episode ``(0, e)``
+``prior``               11     the pre-trained network a run starts from when there are
+                               several (``controller.pretrain_networks`` = N > 1):
+                               :func:`prior_index`, uniform over ``0 … N − 1``
 ======================  =====  ==========================================================
 
 An **episode** key (:func:`episode_keys`) splits once more: its reset draws from
@@ -44,7 +47,8 @@ Experiment-wide streams, the same for every run (integer seeds of NumPy or of on
   world at ``pose_seed + 1``);
 * :data:`SEEDS` ``["pretrain"]``: the supervised pre-training's demonstrations (their poses,
   the sonar noise, the shuffling), so every run of every grid point starts from the same
-  pre-trained network;
+  pre-trained network; with ``controller.pretrain_networks`` = N, network ``j`` is fitted at
+  seed ``SEEDS["pretrain"] + j``;
 * :data:`SEEDS` ``["bootstrap"]``: the resamplings of every bootstrap interval the experiment
   reports.
 
@@ -72,6 +76,7 @@ RUN_STREAMS = {
     "worlds": 8,
     "baseline": 9,
     "start_check": 10,
+    "prior": 11,
 }
 SEEDS = {
     "pretrain": 0,
@@ -91,6 +96,15 @@ def stream(keys, name: str):
     flat = jnp.reshape(keys, (-1, 2))
     out = jax.vmap(lambda k: jax.random.fold_in(k, salt))(flat)
     return jnp.reshape(out, jnp.shape(keys))
+
+
+def prior_index(run_key, n_networks: int):
+    """Which of ``n_networks`` pre-trained networks a run starts from: uniform from its
+    ``prior`` stream, ``randint(fold_in(fold_in(run_key, 11), 0), 0, n_networks)`` (one run's
+    key ``[2]``; ``vmap`` it over runs). [decision] drawn per run, not ``seed mod N``: a run's
+    start depends on its key alone, as everything else of a run does."""
+    k = jax.random.fold_in(jax.random.fold_in(run_key, RUN_STREAMS["prior"]), 0)
+    return jax.random.randint(k, (), 0, n_networks)
 
 
 def step_keys(base, steps):

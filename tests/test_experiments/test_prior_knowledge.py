@@ -29,7 +29,7 @@ from experiments.avoidance.streams import run_keys
 ROOT = Path(__file__).resolve().parents[2]
 LABMATE = A.rules_path("labmate")
 RECORDS = json.loads(LABMATE.read_text())
-NEW_KEYS = ("init", "rules", "pretrain_samples", "pretrain_units")
+NEW_KEYS = ("init", "rules", "pretrain_samples", "pretrain_units", "pretrain_networks")
 
 
 def rules_cfg(path=LABMATE, *sets):
@@ -70,7 +70,7 @@ def test_eq16_default_and_old_configs_give_todays_initial_agent_bit_for_bit():
     reading with (v0, σ_v⁰, σ_ω⁰), the same traced parameters (no initial network), and the
     jitted Program.init hands it to every seed unchanged."""
     cfg = A.resolve_config(None, [])
-    assert [cfg["controller"][k] for k in NEW_KEYS] == ["eq16", None, 32_000, 50]
+    assert [cfg["controller"][k] for k in NEW_KEYS] == ["eq16", None, 32_000, 50, 1]
     old = json.loads(json.dumps(cfg))
     for k in NEW_KEYS:
         del old["controller"][k]
@@ -404,6 +404,58 @@ def test_pretraining_is_built_once_and_is_the_same_for_every_seed(pretrained, mo
     dense = params["prior"]["net"]
     np.testing.assert_array_equal(net.lateral_matrix(lists), net.lateral_matrix(dense))
     np.testing.assert_array_equal(lists.centers, dense.centers)
+
+
+def test_several_pretrained_networks_one_per_run_from_its_prior_stream():
+    """controller.pretrain_networks = 3: network j is the one pre-training builds alone at
+    demonstration seed j (the default network is j = 0), the three differ, and each run of the
+    compiled init starts from network randint(fold_in(fold_in(run_key, 11), 0), 0, 3), the
+    index written out here from jax.random, not from streams.prior_index."""
+    small = ["controller.init=pretrained", "pretrain_samples=2000", "pretrain_units=20"]
+    cfg = A.resolve_config(None, [*small, "controller.pretrain_networks=3"])
+    params = build_params(cfg)
+    nets = params["prior"]["net"]
+    assert nets.centers.shape[0] == 3
+    alone = build_params(A.resolve_config(None, small))["prior"]["net"]
+    p_sim = params["sim_train"]
+    env = sim.LabmateEnv(sim_config(p_sim.world.max_segments))
+    for j in range(3):
+        one = pretrain.pretrained_network(
+            CTL,
+            env,
+            p_sim,
+            params["agent"].dcs,
+            0.1,
+            0.3,
+            n_samples=2000,
+            n_units=20,
+            seed=j,
+        )
+        for x, y in zip(jax.tree.leaves(one), jax.tree.leaves(nets)):
+            np.testing.assert_array_equal(np.asarray(y)[j], np.asarray(x))
+    for x, y in zip(jax.tree.leaves(alone), jax.tree.leaves(nets)):
+        np.testing.assert_array_equal(np.asarray(y)[0], np.asarray(x))
+    c = np.asarray(nets.centers)
+    assert not np.array_equal(c[0], c[1]) and not np.array_equal(c[1], c[2])
+    keys = run_keys(0, 12)
+    agents = get_program(static_of(cfg)).init(keys, params)["agent"]
+    want = [
+        int(jax.random.randint(jax.random.fold_in(jax.random.fold_in(k, 11), 0), (), 0, 3))
+        for k in keys
+    ]
+    assert len(set(want)) == 3  # these 12 runs use every network
+    for r, j in enumerate(want):
+        np.testing.assert_array_equal(np.asarray(agents.net.centers)[r], c[j])
+        np.testing.assert_array_equal(
+            np.asarray(agents.net.outputs["mu"])[r], np.asarray(nets.outputs["mu"])[j]
+        )
+
+
+def test_several_pretrained_networks_need_pretraining():
+    with pytest.raises(ConfigError, match=r"controller\.pretrain_networks = 2 .*'eq16'"):
+        A.resolve_config(None, ["controller.pretrain_networks=2"])
+    with pytest.raises(ConfigError, match=r"controller\.pretrain_networks = 0 .*\[1, 1024\]"):
+        A.resolve_config(None, ["controller.init=pretrained", "controller.pretrain_networks=0"])
 
 
 def _sets(cfg):

@@ -85,6 +85,9 @@ def other_streams(runs) -> dict[str, set]:
     )
     # a baseline learner's key (rejax splits it for its inits and its own key chain)
     fam["baseline"] = as_set(split_all(S.stream(runs, "baseline"), 2))
+    # the pre-trained network's draw (controller.pretrain_networks > 1)
+    p = S.stream(runs, "prior")
+    fam["prior"] = as_set(jax.vmap(lambda k: jax.random.fold_in(k, 0))(p))
     return fam
 
 
