@@ -169,7 +169,7 @@ def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float
     from dcsjax.stats import wilson_interval
     from experiments.avoidance.summary import markdown_table
     from experiments.report.formatting import p_text, points_text
-    from experiments.report.tables import shares_versus, with_holm
+    from experiments.report.tables import shares_versus, useful_in_share, with_holm
 
     def level(spec):
         summary = json.loads((archive / spec["record"]).read_text())["summary"]
@@ -200,7 +200,7 @@ def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float
     tests = [done.pop(0) if t is not None else None for t in tests]
     key = f"seeds_useful_in_{round(100 * share)}pct_of_rooms"
     body = []
-    counts = [{"k": round(r[key] * r["seeds"]), "n": r["seeds"]} for r in [ref, *levels]]
+    counts = [dict(zip("kn", useful_in_share(r, share))) for r in [ref, *levels]]
     for spec, r, c, t in zip([reference, *rows], [ref, *levels], counts, [None, *tests]):
         k = c["k"]
         lo, hi = wilson_interval(k, r["seeds"])

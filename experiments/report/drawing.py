@@ -88,13 +88,10 @@ def difficulty_curve(summary: list[dict], share: float = 0.9) -> dict:
     import numpy as np
 
     from dcsjax.stats import wilson_interval
+    from experiments.report.tables import useful_in_share
 
-    key = f"seeds_useful_in_{round(100 * share)}pct_of_rooms"
     rows = sorted(summary, key=lambda r: r["min_gap"])
-    ns = [r["seeds"] if key in r else r["seeds_useful_in_share"]["n"] for r in rows]
-    ks = [
-        round(r[key] * n) if key in r else r["seeds_useful_in_share"]["k"] for r, n in zip(rows, ns)
-    ]
+    ks, ns = zip(*(useful_in_share(r, share) for r in rows))
     bands = [wilson_interval(k, n) for k, n in zip(ks, ns)]
     return {
         "grid": np.array([r["min_gap"] for r in rows], np.float64),

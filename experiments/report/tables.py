@@ -570,6 +570,18 @@ def heldout_versus(a: tuple[dict, object], ref: tuple[dict, object], share: floa
     return rows
 
 
+def useful_in_share(level: dict, share: float = 0.9) -> tuple[int, int]:
+    """``(k, n)``: the seeds useful in at least ``share`` of a level's rooms, from either
+    record of a level: a rooms summary's row (``rooms --json``: the fraction
+    ``seeds_useful_in_{90}pct_of_rooms`` of ``seeds``) or a report's ``heldout`` row (its
+    ``seeds_useful_in_share`` count, computed at ``share``)."""
+    key = f"seeds_useful_in_{round(100 * share)}pct_of_rooms"
+    if key in level:
+        return round(level[key] * level["seeds"]), level["seeds"]
+    c = level["seeds_useful_in_share"]
+    return c["k"], c["n"]
+
+
 def shares_versus(ua, ur, share: float = 0.9) -> dict:
     """Two runs' per-seed fractions of rooms useful (``ua``, ``ur``: one per seed, at one least
     gap): the difference of the fractions of seeds useful in at least ``share`` of the rooms
