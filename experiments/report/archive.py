@@ -370,6 +370,34 @@ def _versus_table(archive: Path, reference: dict, rows: list[dict], start: bool 
     return markdown_table(head, body)
 
 
+# [decision] a baseline's hyper-parameters that change its values, not its work per env step:
+# a row whose settings differ from the benchmark's in these alone is priced by the benchmark
+COST_NEUTRAL = frozenset(
+    {"learning_rate", "ent_coef", "vf_coef", "clip_eps", "gae_lambda", "max_grad_norm", "polyak"}
+)
+
+
+def _benchmarked(archive: Path, spec: dict, measured: dict | None) -> bool:
+    """Whether the benchmark's entry ``measured`` timed the settings of ``spec``'s record: the
+    record's baseline hyper-parameters (its ``config.json``'s ``baseline.hyper``) equal the
+    benchmark's (``settings.hyper``) on every key outside :data:`COST_NEUTRAL`. An entry
+    without settings (DCS: the benchmark runs the archived setting) prices every row."""
+    if measured is None:
+        return False
+    if "settings" not in measured:
+        return True
+    path = archive / Path(spec["record"]).parent / "config.json"
+    if not path.is_file() or "baseline" not in json.loads(path.read_text()):
+        raise ConfigError(
+            f"{TABLES}: {spec['record']}: the benchmark's settings need the record's baseline "
+            f"settings in {path.relative_to(archive)}"
+        )
+    ours = json.loads(path.read_text())["baseline"]["hyper"]
+    timed = measured["settings"]["hyper"]
+    keys = (set(ours) | set(timed)) - COST_NEUTRAL
+    return all(ours.get(k) == timed.get(k) for k in keys)
+
+
 def _costs_table(archive: Path, reference: dict, rows: list[dict], bench: str) -> str:
     """The learners side by side with what a robot owner pays (``reference`` and ``rows`` as
     for ``versus_table``, ``bench``: an archived :mod:`experiments.bench.learners` JSON): seeds
@@ -377,8 +405,8 @@ def _costs_table(archive: Path, reference: dict, rows: list[dict], bench: str) -
     collisions, the seeds that passed a periodic check, the env steps and training collisions
     until the first passing one and the collisions over the run (medians), the throughput with
     learning, parameters and state per seed from the benchmark, and the training time until the
-    first passing check at that throughput (dashes for a row with ``"benchmarked": false``,
-    whose settings the benchmark did not time). [decision] That time is the env steps until the
+    first passing check at that throughput (dashes for a row whose settings the benchmark did
+    not time: :func:`_benchmarked`). [decision] That time is the env steps until the
     check over the benchmark's env steps per second, one after the other on one machine at one
     seed count, for every learner alike: a run's own clock also holds its checks and whatever
     shared the machine."""
@@ -406,9 +434,10 @@ def _costs_table(archive: Path, reference: dict, rows: list[dict], bench: str) -
         row = _condition(archive, spec)
         u = row["useful_at_end"]
         diff = "—" if spec is reference else _useful_difference(u, ref["useful_at_end"])
-        # a row whose settings the benchmark did not time ("benchmarked": false, e.g. another
-        # number of envs) gets no throughput, time or size
-        m = measured.get(row["learner"]) if spec.get("benchmarked", True) else None
+        # a row whose settings the benchmark did not time (e.g. another number of envs) gets
+        # no throughput, time or size
+        m = measured.get(row["learner"])
+        m = m if _benchmarked(archive, spec, m) else None
         steps = row.get("env_steps_to_first_check")
         first, total = row.get("collisions_to_first_check"), row["collisions_total"]
         per_seed = m and m["env_steps_per_second_median"] / bench_seeds  # one seed's rate

@@ -533,6 +533,7 @@ def test_the_costs_table_puts_learners_side_by_side_at_the_benchmarks_rate(tmp_p
         return row
 
     dcs = record("dcs", "dcs", 31, [1e5, 2e5, 3e5], [300.0, 400.0, 500.0])
+    timed = {"num_envs": 64, "num_steps": 64, "learning_rate": 1e-3, "ent_coef": 0.0}
     # a report made with --versus holds its reference too: the record's own run is its row
     record("ppo", "ppo", 20, [3e5, 4e5, 5e5], None, also=[dcs])
     bench = {
@@ -547,10 +548,13 @@ def test_the_costs_table_puts_learners_side_by_side_at_the_benchmarks_rate(tmp_p
                 "env_steps_per_second_median": 64_000.0,
                 "parameters_per_seed": 9669,
                 "state_bytes_per_seed": 124_136.0,
+                "settings": {"hyper": timed},
             },
         },
     }
     (tmp_path / "bench.json").write_text(json.dumps(bench))
+    baseline = {"algo": "ppo", "hyper": timed}
+    (tmp_path / "ppo" / "config.json").write_text(json.dumps({"baseline": baseline}))
     spec = {
         "render": "costs_table",
         "reference": {"record": "dcs/report.json", "label": "DCS"},
@@ -565,11 +569,21 @@ def test_the_costs_table_puts_learners_side_by_side_at_the_benchmarks_rate(tmp_p
     assert "| 200,000 | 400; 1,000 | 320,000 | 20 s | 1,900; 50 kB |" in dcs_line
     assert f"| {diff} |" in ppo_line and "| 30 of 32 |" in ppo_line
     assert "| 400,000 | —; 1,000 | 64,000 | 200 s | 9,669; 124 kB |" in ppo_line
-    # a row of settings the benchmark did not time: no throughput, time or size
-    spec["rows"][0]["benchmarked"] = False
-    other = AR.render(tmp_path, spec).splitlines()[3]
-    assert other.endswith("| 400,000 | —; 1,000 | — | — | — |") and f"| {diff} |" in other
-    del spec["rows"][0]["benchmarked"]
+    # a row of settings the benchmark did not time (another number of envs): no throughput,
+    # time or size; a learning rate or entropy of its own costs the same work per step
+    for hyper, priced in (({"num_envs": 512}, False), ({"learning_rate": 3e-4}, True)):
+        baseline = {"algo": "ppo", "hyper": {**timed, **hyper}}
+        (tmp_path / "ppo" / "config.json").write_text(json.dumps({"baseline": baseline}))
+        other = AR.render(tmp_path, spec).splitlines()[3]
+        assert f"| {diff} |" in other
+        assert other.endswith(
+            "| 400,000 | —; 1,000 | 64,000 | 200 s | 9,669; 124 kB |"
+            if priced
+            else "| 400,000 | —; 1,000 | — | — | — |"
+        )
+    (tmp_path / "ppo" / "config.json").unlink()
+    with pytest.raises(AR.ConfigError, match=r"ppo/report.json: the benchmark's settings need"):
+        AR.render(tmp_path, spec)
     spec["rows"][0]["record"] = "dcs/report.json"
     spec["rows"][0]["run"] = "nope"
     with pytest.raises(AR.ConfigError, match=r"holds the conditions \['dcs'\]: name one"):
