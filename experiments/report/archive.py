@@ -320,14 +320,18 @@ def _useful_difference(u: dict, r: dict) -> str:
     return points_text(newcombe_interval(u["k"], u["n"], r["k"], r["n"]))
 
 
-def _versus_table(archive: Path, reference: dict, rows: list[dict], start: bool = False) -> str:
+def _versus_table(
+    archive: Path, reference: dict, rows: list[dict], start: bool = False, stopped: bool = False
+) -> str:
     """Archived runs against an archived reference, one row each (``rows``, ``reference``:
     ``{"record": NAME/report.json, "label": TEXT}``): root seed, seeds × budget, useful at
     the end with its Wilson interval and its difference from the reference's (Newcombe: the
     runs' seeds are independent samples), speed and collisions per 100 m, training collisions
     over the run and until the first passing check. Each record holds one condition. With
     ``start``: a column of the seeds useful at the check at trial 0
-    (``evaluation.check_at_start``; a dash for a run without one)."""
+    (``evaluation.check_at_start``; a dash for a run without one); with ``stopped``: a column
+    of the seeds that stopped learning early (``criterion.early_stop``) and the median trial
+    of the check that stopped them (a dash for a run where none stopped)."""
     from experiments.avoidance.summary import markdown_table
     from experiments.report.formatting import budget, pct
 
@@ -347,6 +351,8 @@ def _versus_table(archive: Path, reference: dict, rows: list[dict], start: bool 
     ]
     if start:
         head.insert(3, "useful at the check at trial 0")
+    if stopped:
+        head.append("stopped learning early (criterion.early_stop); trial of the stop (median)")
     body = []
     for spec in [reference, *rows]:
         row, seed = one(spec)
@@ -366,6 +372,9 @@ def _versus_table(archive: Path, reference: dict, rows: list[dict], start: bool 
             checks = row.get("checks") or [{}]
             at0 = checks[0].get("trials_median") == 0
             cells.insert(3, pct(checks[0]["useful"]) if at0 else "—")
+        if stopped:
+            st = row.get("stopped_early")
+            cells.append("—" if st is None else f"{pct(st)}; {row['trials_to_stop'][1]:,.0f}")
         body.append(cells)
     return markdown_table(head, body)
 

@@ -350,6 +350,12 @@ def row(
         out["lasting"] = _frac(t >= 0)
         out["trials_to_lasting_check"] = _q(np.where(t >= 0, t, np.nan))
         out["useful_and_lasting"] = _frac(good & (t >= 0))
+    if "stopped_early" in ds and ds["stopped_early"].values.any():
+        # early stopping (criterion.early_stop): the seeds that stopped learning, and the trial
+        # of the check that stopped them (their first passing one)
+        stopped = ds["stopped_early"].values.astype(bool)
+        out["stopped_early"] = _frac(stopped)
+        out["trials_to_stop"] = _q(ds["trials_to_first_check"].values[stopped])
     if "check_trials" in ds:
         out["checks"] = check_progress(ds, goal_speed, goal_collisions)
         out["curves"] = curves(ds)

@@ -135,6 +135,11 @@ def test_useful_policies_and_the_collision_cost_against_a_hand_computation():
     # lasting checks (seeds 1, 2, 3) and useful (0, 3): only seed 3
     assert r["useful_and_lasting"]["k"] == 1
     assert RM.name(r) == "x: realistic, progress 20, rules"
+    assert "stopped_early" not in r  # no seed stopped: no early stopping to report
+    # early stopping: seeds 1 and 3 stopped at their first passing checks (trials 2 and 0)
+    ds["stopped_early"] = (("seed",), np.array([False, True, False, True]))
+    r = tables.row({"run": "x", "sonar": "realistic", "progress": 20.0}, ds)
+    assert r["stopped_early"]["k"] == 2 and r["trials_to_stop"] == [0.5, 1.0, 1.5]
 
 
 def test_a_condition_against_a_reference():
@@ -766,6 +771,16 @@ def test_the_versus_table_shows_the_check_at_trial_0_and_the_versus_renderer(tmp
     assert rules.split(" | ")[3] == "100 % [99, 100]" and old.split(" | ")[3] == "—"
     del spec["start"]
     assert "trial 0" not in AR.render(tmp_path, spec)
+    # "stopped": the seeds that stopped learning early and the median trial of the stop; a dash
+    # for a run without early stopping
+    stop = json.loads((tmp_path / "rules" / "report.json").read_text())
+    stop["conditions"][0] |= {
+        "stopped_early": {"k": 64, "n": 128, "fraction": 0.5, "wilson95": [0.41, 0.59]},
+        "trials_to_stop": [0.0, 1234.0, 5000.0],
+    }
+    (tmp_path / "rules" / "report.json").write_text(json.dumps(stop))
+    _, _, ref, rules, _ = AR.render(tmp_path, {**spec, "stopped": True}).splitlines()
+    assert rules.endswith("| 50 % [41, 59]; 1,234 |") and ref.endswith("| — |")
     # the versus renderer
     label = {"run": "rules", "sonar": "realistic", "progress": 20, "init": "rules"}
     vs = {
