@@ -52,6 +52,9 @@ VAR_ATTRS = {
         "description": "trials at the first check from which every later check met it"
     },
     "stopped_early": {"description": "learning stopped at a check (criterion.early_stop)"},
+    "prior_network": {
+        "description": "pre-trained network the seed started from (controller.pretrain_networks)"
+    },
 }
 FINAL_COORDS = ("condition", "episode", "bound")
 # a seed is trapped after a run of >= TRAPPED_RUN trials of <= 2 steps in a row (trapped_runs);
@@ -317,6 +320,9 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
         "trials_done": np.asarray(c["trial"]).astype(np.int64),
         "max_trapped_run": trapped,
     }
+    n_nets = cfg["controller"].get("pretrain_networks", 1)
+    if n_nets > 1 and len(run.get("skeys", ())) == n:  # which pre-trained network each started from
+        per_seed["prior_network"] = prior_networks(run["skeys"], n_nets)
     for k, v in per_seed.items():
         arrays[k] = v
         dims[k] = ["seed"]
@@ -362,6 +368,17 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
     meta = {"dims": dims, "coords": coords, "attrs": attrs}
     meta["var_attrs"] = VAR_ATTRS
     return arrays, meta, summary
+
+
+def prior_networks(run_keys, n_networks: int) -> np.ndarray:
+    """The pre-trained network each run started from (``controller.pretrain_networks`` =
+    ``n_networks`` > 1): :func:`~experiments.avoidance.streams.prior_index` of its key."""
+    import jax
+
+    from experiments.avoidance import streams
+
+    pick = jax.vmap(lambda k: streams.prior_index(k, n_networks))
+    return np.asarray(pick(np.asarray(run_keys))).astype(np.int64)
 
 
 def trapped_runs(steps: np.ndarray, short: int = 2) -> np.ndarray:

@@ -451,6 +451,26 @@ def test_several_pretrained_networks_one_per_run_from_its_prior_stream():
         )
 
 
+def test_a_run_of_several_pretrained_networks_records_each_seeds_network(tiny_config):
+    """The results dataset's ``prior_network``: per seed, the network its ``prior`` stream drew
+    (written out from jax.random)."""
+    cfg = tiny_config(
+        "controller.init=pretrained",
+        "pretrain_samples=500",
+        "pretrain_units=8",
+        "controller.pretrain_networks=2",
+        "evaluation.episodes=0",
+        seeds=6,
+    )
+    ds = A.train(cfg, plots=False, log=False)
+    keys = run_keys(cfg["run"]["root_seed"], 6)
+    want = [
+        int(jax.random.randint(jax.random.fold_in(jax.random.fold_in(k, 11), 0), (), 0, 2))
+        for k in keys
+    ]
+    assert ds["prior_network"].values.tolist() == want and len(set(want)) == 2
+
+
 def test_several_pretrained_networks_need_pretraining():
     with pytest.raises(ConfigError, match=r"controller\.pretrain_networks = 2 .*'eq16'"):
         A.resolve_config(None, ["controller.pretrain_networks=2"])
