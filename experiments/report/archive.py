@@ -530,6 +530,51 @@ def _capacity_table(archive: Path, reference: dict, rows: list[dict], bench: str
     return markdown_table(head, body)
 
 
+def _prior_networks(archive: Path, rows: list[dict]) -> str:
+    """Runs of several pre-trained networks (``controller.pretrain_networks``), one row each
+    (``{"record": NAME/report.json, "label": TEXT}``): how many networks the seeds started
+    from and the seeds per network, and at the check at trial 0 and at the end the networks
+    with at least one useful seed and the spread of the per-network fraction of seeds useful
+    (min / median / max): whether "before learning" depends on which network a seed got."""
+    import numpy as np
+
+    from experiments.avoidance.summary import markdown_table
+
+    def spread(per, key):
+        if any(key not in n for n in per):
+            return "—"
+        f = np.array([n[key] for n in per])
+        lo, mid, hi = (100 * v for v in (f.min(), np.median(f), f.max()))
+        return f"{int((f > 0).sum())} of {len(f)}; {lo:.0f} / {mid:.0f} / {hi:.0f} %"
+
+    head = [
+        "setting",
+        "networks (seeds each: min–max)",
+        "useful at the check at trial 0: networks with a useful seed; "
+        "share per network (min / median / max)",
+        "useful at the end: networks with a useful seed; share per network (min / median / max)",
+    ]
+    body = []
+    for spec in rows:
+        row = _condition(archive, spec)
+        per = row.get("by_prior_network")
+        if not per:
+            raise ConfigError(
+                f"{TABLES}: {spec['record']} is not a run of several pre-trained networks "
+                "(no by_prior_network: controller.pretrain_networks = 1, or archived before it)"
+            )
+        seeds = [n["seeds"] for n in per]
+        body.append(
+            [
+                spec["label"],
+                f"{len(per)} ({min(seeds)}–{max(seeds)})",
+                spread(per, "useful_at_start"),
+                spread(per, "useful_at_end"),
+            ]
+        )
+    return markdown_table(head, body)
+
+
 RENDERERS: dict[str, Callable[..., str]] = {
     "versus_table": _versus_table,
     "capacity_table": _capacity_table,
@@ -540,6 +585,7 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "heldout": _heldout,
     "heldout_versus": _heldout_versus,
     "versus": _versus,
+    "prior_networks": _prior_networks,
     "ledger": _ledger_table,
 }
 

@@ -356,6 +356,8 @@ def row(
         stopped = ds["stopped_early"].values.astype(bool)
         out["stopped_early"] = _frac(stopped)
         out["trials_to_stop"] = _q(ds["trials_to_first_check"].values[stopped])
+    if "prior_network" in ds:
+        out["by_prior_network"] = by_prior_network(ds, good, goal_speed, goal_collisions)
     if "check_trials" in ds:
         out["checks"] = check_progress(ds, goal_speed, goal_collisions)
         out["curves"] = curves(ds)
@@ -380,6 +382,29 @@ def _trial_parts(ds) -> dict:
             "collisions_per_100m": _q(100.0 * coll / np.maximum(dist, 1.0)),
         },
     }
+
+
+def by_prior_network(
+    ds, good, goal_speed: float = GOAL_SPEED, goal_collisions: float = GOAL_COLLISIONS
+) -> list[dict]:
+    """A run of several pre-trained networks (``controller.pretrain_networks``; the dataset's
+    ``prior_network``), per network the seeds that started from it and the fraction of them
+    useful at the end (``good``: :func:`useful` per seed) and, where the run has a check at
+    trial 0 (``evaluation.check_at_start``), at that check."""
+    net = ds["prior_network"].values
+    at0 = None
+    if "check_trials" in ds and np.all(ds["check_trials"].values[:, 0] == 0):
+        sp = ds["check_speed"].values[:, 0]
+        c = ds["check_collisions_per_100m"].values[:, 0]
+        at0 = (sp >= goal_speed) & (c <= goal_collisions)
+    out = []
+    for j in np.unique(net):
+        m = net == j
+        one = {"network": int(j), "seeds": int(m.sum()), "useful_at_end": float(good[m].mean())}
+        if at0 is not None:
+            one["useful_at_start"] = float(at0[m].mean())
+        out.append(one)
+    return out
 
 
 def check_progress(

@@ -140,6 +140,20 @@ def test_useful_policies_and_the_collision_cost_against_a_hand_computation():
     ds["stopped_early"] = (("seed",), np.array([False, True, False, True]))
     r = tables.row({"run": "x", "sonar": "realistic", "progress": 20.0}, ds)
     assert r["stopped_early"]["k"] == 2 and r["trials_to_stop"] == [0.5, 1.0, 1.5]
+    assert "by_prior_network" not in r
+    # several pre-trained networks: seeds 0, 3 from network 0 and 1, 2 from network 4; useful at
+    # the end: seeds 0 and 3; at the check at trial 0 (moved to trial 0 here, where seeds 2 and 3
+    # drive 0.3 m/s at 1 per 100 m and seeds 0, 1 stand): seeds 2 and 3
+    ds["prior_network"] = (("seed",), np.array([0, 4, 4, 0]))
+    at = ds["check_trials"].values.copy()
+    at[:, 0] = 0
+    ds["check_trials"] = (("seed", "check"), at)
+    ds["check_speed"].values[:2, 0] = 0.0
+    r = tables.row({"run": "x", "sonar": "realistic", "progress": 20.0}, ds)
+    assert r["by_prior_network"] == [
+        {"network": 0, "seeds": 2, "useful_at_end": 1.0, "useful_at_start": 0.5},
+        {"network": 4, "seeds": 2, "useful_at_end": 0.0, "useful_at_start": 0.5},
+    ]
 
 
 def test_a_condition_against_a_reference():
@@ -592,6 +606,27 @@ def test_the_costs_table_puts_learners_side_by_side_at_the_benchmarks_rate(tmp_p
     spec["rows"][0]["record"] = "dcs/report.json"
     spec["rows"][0]["run"] = "nope"
     with pytest.raises(AR.ConfigError, match=r"holds the conditions \['dcs'\]: name one"):
+        AR.render(tmp_path, spec)
+
+
+def test_the_prior_networks_table_spreads_the_useful_shares_over_networks(tmp_path):
+    """prior_networks: per run the networks and seeds per network, and at trial 0 and at the
+    end the networks with a useful seed and the per-network share's min / median / max; a run
+    of one network is refused, naming the record."""
+    from experiments.report import archive as AR
+
+    per = [
+        {"network": 0, "seeds": 3, "useful_at_end": 0.0, "useful_at_start": 0.0},
+        {"network": 1, "seeds": 5, "useful_at_end": 0.2, "useful_at_start": 0.0},
+        {"network": 2, "seeds": 4, "useful_at_end": 0.5, "useful_at_start": 0.25},
+    ]
+    _archived_run(tmp_path, "pre", {}, by_prior_network=per)
+    _archived_run(tmp_path, "one", {})
+    spec = {"render": "prior_networks", "rows": [{"record": "pre/report.json", "label": "pre"}]}
+    line = AR.render(tmp_path, spec).splitlines()[2]
+    assert line == "| pre | 3 (3–5) | 1 of 3; 0 / 0 / 25 % | 2 of 3; 0 / 20 / 50 % |"
+    spec["rows"].append({"record": "one/report.json", "label": "one"})
+    with pytest.raises(AR.ConfigError, match=r"one/report.json is not a run of several"):
         AR.render(tmp_path, spec)
 
 
