@@ -292,14 +292,21 @@ def _ledger_table(archive: Path) -> str:
 def _condition(archive: Path, spec: dict) -> dict:
     """The archived report's condition that ``spec`` names: its ``"run"``, else the only one,
     else the one of the record's own run (its folder's name; a report made with ``--versus``
-    holds its reference's too)."""
+    holds its reference's too). A sweep's record holds one condition per grid point: ``"where":
+    {KEY: VALUE}`` picks the point by its grid values (the condition's label)."""
     rows = json.loads((archive / spec["record"]).read_text())["conditions"]
+    where = spec.get("where")
+    if where is not None:
+        rows = [r for r in rows if all(r["label"].get(k) == v for k, v in where.items())]
+        if not rows:
+            raise ConfigError(f"{TABLES}: {spec['record']} has no condition where {where}")
     want = spec.get("run") or (None if len(rows) == 1 else Path(spec["record"]).parent.name)
     found = [r for r in rows if want is None or r["run"] == want]
     if len(found) != 1:
+        more = "" if where is None else f" where {where}"
         raise ConfigError(
-            f"{TABLES}: {spec['record']} holds the conditions {[r['run'] for r in rows]}: "
-            'name one with "run"'
+            f"{TABLES}: {spec['record']} holds the conditions {[r['run'] for r in rows]}{more}: "
+            'name one with "run" (a sweep\'s grid point with "where")'
         )
     return found[0]
 

@@ -630,6 +630,28 @@ def test_the_prior_networks_table_spreads_the_useful_shares_over_networks(tmp_pa
         AR.render(tmp_path, spec)
 
 
+def test_an_archived_sweeps_grid_point_is_picked_by_its_grid_values(tmp_path):
+    """A sweep's record holds one condition per grid point: ``"where"`` picks one by its label's
+    grid values; none, or several, is an error naming the record."""
+    import json
+
+    from experiments.report import archive as AR
+
+    def point(beta, k):
+        label = {"run": "tune", "sonar": "realistic", "progress": 20, "beta_mu": beta}
+        return {"run": "tune", "label": label, "useful_at_end": {"k": k, "n": 32}}
+
+    (tmp_path / "tune").mkdir()
+    rows = [point(1e-5, 3), point(1e-4, 30)]
+    (tmp_path / "tune" / "report.json").write_text(json.dumps({"conditions": rows}))
+    spec = {"record": "tune/report.json", "where": {"beta_mu": 1e-4}}
+    assert AR._condition(tmp_path, spec)["useful_at_end"]["k"] == 30
+    with pytest.raises(AR.ConfigError, match=r"tune/report.json has no condition where"):
+        AR._condition(tmp_path, {**spec, "where": {"beta_mu": 3e-4}})
+    with pytest.raises(AR.ConfigError, match=r"holds the conditions \['tune', 'tune'\]"):
+        AR._condition(tmp_path, {"record": "tune/report.json"})
+
+
 def _archived_run(archive, name: str, config: dict, **fields) -> None:
     """An archived run ``archive/name``: a report.json of one condition (128 seeds × 10,000
     trials, speed and collision quartiles, and ``fields``) and a config.json of ``config``."""
