@@ -537,6 +537,41 @@ def _capacity_table(archive: Path, reference: dict, rows: list[dict], bench: str
     return markdown_table(head, body)
 
 
+def _headline(archive: Path, rows: list[dict]) -> str:
+    """The README's headline table: one row per archived condition (``{"record", "label",
+    "link"}``: the row's setting, and the reference-style link of its full record), its seeds,
+    learned and useful at the end (Wilson intervals; the useful fraction in bold where the spec
+    says ``"bold": true``), speed and collisions per 100 m (medians over seeds); a spec with
+    ``"wanderer": true`` gives the hand-coded wanderer's row from that record's episodes."""
+    from experiments.avoidance.summary import markdown_table
+    from experiments.report.formatting import pct
+
+    head = [
+        "setting, 10,000 trials per seed",
+        "seeds",
+        "learned at end",
+        "useful at end",
+        "speed, collisions / 100 m",
+        "full record",
+    ]
+    body = []
+    for spec in rows:
+        row = _condition(archive, spec)
+        link = f"[results][{spec['link']}]"
+        if spec.get("wanderer"):
+            w = row["wanderer"]
+            sc = f"{w['speed'][1]:.2f} m/s, {w['collisions_per_100m'][1]:.1f}"
+            body.append([spec["label"], "—", "—", "—", sc, link])
+            continue
+        useful = pct(row["useful_at_end"])
+        # a standing robot's speed keeps a third digit; collisions of 10 or more lose the tenth
+        sp, c = row["speed"][1], row["collisions_per_100m"][1]
+        sc = f"{sp:.{2 if sp >= 0.1 else 3}f} m/s, {c:.{1 if c < 10 else 0}f}"
+        bold = f"**{useful}**" if spec.get("bold") else useful
+        body.append([spec["label"], str(row["seeds"]), pct(row["learned_at_end"]), bold, sc, link])
+    return markdown_table(head, body).replace("|---|---|---|", "|---|---:|---|", 1)
+
+
 def _prior_networks(archive: Path, rows: list[dict]) -> str:
     """Runs of several pre-trained networks (``controller.pretrain_networks``), one row each
     (``{"record": NAME/report.json, "label": TEXT}``): how many networks the seeds started
@@ -593,6 +628,7 @@ RENDERERS: dict[str, Callable[..., str]] = {
     "heldout_versus": _heldout_versus,
     "versus": _versus,
     "prior_networks": _prior_networks,
+    "headline": _headline,
     "ledger": _ledger_table,
 }
 

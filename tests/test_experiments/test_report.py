@@ -652,6 +652,44 @@ def test_an_archived_sweeps_grid_point_is_picked_by_its_grid_values(tmp_path):
         AR._condition(tmp_path, {"record": "tune/report.json"})
 
 
+def test_the_headline_table_rows_come_from_their_records(tmp_path):
+    """headline: seeds, learned and useful (bold where asked) with Wilson intervals, speed and
+    collisions medians (a standing robot's speed to three digits, 10 or more collisions to
+    none), the wanderer's row from a record's episodes, each with its link."""
+    from experiments.report import archive as AR
+
+    def frac(k):
+        return {"k": k, "n": 128, "fraction": k / 128, "wilson95": list(wilson_interval(k, 128))}
+
+    wanderer = {"speed": [0, 0.341, 0], "collisions_per_100m": [0, 20.04, 0]}
+    best = {"learned_at_end": frac(124), "useful_at_end": frac(123), "wanderer": wanderer}
+    _archived_run(tmp_path, "best", {}, **best)
+    paper = {"learned_at_end": frac(1), "useful_at_end": frac(0)}
+    _archived_run(
+        tmp_path, "paper", {}, speed=[0, 0.0071, 0.1], collisions_per_100m=[9, 26.4, 51], **paper
+    )
+    spec = {
+        "render": "headline",
+        "rows": [
+            {"record": "paper/report.json", "label": "paper mode", "link": "r-p"},
+            {"record": "best/report.json", "label": "best", "link": "r-best", "bold": True},
+            {"record": "best/report.json", "label": "wanderer", "link": "r-best", "wanderer": True},
+        ],
+    }
+    lines = AR.render(tmp_path, spec).splitlines()
+    assert lines[1] == "|---|---:|---|---|---|---|"
+    assert lines[2] == (
+        f"| paper mode | 128 | {RM.pct(frac(1))} | {RM.pct(frac(0))} | 0.007 m/s, 26 | "
+        "[results][r-p] |"
+    )
+    assert RM.pct(frac(1)) == "0.8 % [0.1, 4.3]"
+    assert lines[3] == (
+        f"| best | 128 | {RM.pct(frac(124))} | **{RM.pct(frac(123))}** | 0.40 m/s, 2.5 | "
+        "[results][r-best] |"
+    )
+    assert lines[4] == "| wanderer | — | — | — | 0.34 m/s, 20.0 | [results][r-best] |"
+
+
 def _archived_run(archive, name: str, config: dict, **fields) -> None:
     """An archived run ``archive/name``: a report.json of one condition (128 seeds × 10,000
     trials, speed and collision quartiles, and ``fields``) and a config.json of ``config``."""
