@@ -320,8 +320,8 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
         "trials_done": np.asarray(c["trial"]).astype(np.int64),
         "max_trapped_run": trapped,
     }
-    n_nets = cfg["controller"].get("pretrain_networks", 1)
-    if n_nets > 1 and len(run.get("skeys", ())) == n:  # which pre-trained network each started from
+    n_nets = cfg["controller"]["pretrain_networks"]
+    if n_nets > 1:  # which pre-trained network each seed started from (the driver's run keys)
         per_seed["prior_network"] = prior_networks(run["skeys"], n_nets)
     for k, v in per_seed.items():
         arrays[k] = v
@@ -373,8 +373,6 @@ def summarize(cfg: dict, run: dict) -> tuple[dict, dict, dict]:
 def prior_networks(run_keys, n_networks: int) -> np.ndarray:
     """The pre-trained network each run started from (``controller.pretrain_networks`` =
     ``n_networks`` > 1): :func:`~experiments.avoidance.streams.prior_index` of its key."""
-    import jax
-
     from experiments.avoidance import streams
 
     pick = jax.vmap(lambda k: streams.prior_index(k, n_networks))

@@ -198,12 +198,10 @@ def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float
         )
     done = with_holm([t for t in tests if t is not None])
     tests = [done.pop(0) if t is not None else None for t in tests]
-    key = f"seeds_useful_in_{round(100 * share)}pct_of_rooms"
     body = []
     counts = [dict(zip("kn", useful_in_share(r, share))) for r in [ref, *levels]]
     for spec, r, c, t in zip([reference, *rows], [ref, *levels], counts, [None, *tests]):
-        k = c["k"]
-        lo, hi = wilson_interval(k, r["seeds"])
+        lo, hi = wilson_interval(c["k"], c["n"])
         shares = r.get("rooms_useful_per_seed")
         q = (
             "—"
@@ -221,7 +219,7 @@ def _rooms_versus(archive: Path, reference: dict, rows: list[dict], share: float
                 spec["label"],
                 f"{r['min_gap']:g} m",
                 f"{r['seeds']} × {r['rooms']}",
-                f"{100 * r[key]:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]",
+                f"{100 * c['k'] / c['n']:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]",
                 diff,
                 q,
                 median,
@@ -403,12 +401,13 @@ def _benchmarked(archive: Path, spec: dict, measured: dict | None) -> bool:
     if "settings" not in measured:
         return True
     path = archive / Path(spec["record"]).parent / "config.json"
-    if not path.is_file() or "baseline" not in json.loads(path.read_text()):
+    baseline = json.loads(path.read_text()).get("baseline") if path.is_file() else None
+    if baseline is None:
         raise ConfigError(
             f"{TABLES}: {spec['record']}: the benchmark's settings need the record's baseline "
             f"settings in {path.relative_to(archive)}"
         )
-    ours = json.loads(path.read_text())["baseline"]["hyper"]
+    ours = baseline["hyper"]
     timed = measured["settings"]["hyper"]
     keys = (set(ours) | set(timed)) - COST_NEUTRAL
     return all(ours.get(k) == timed.get(k) for k in keys)
